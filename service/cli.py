@@ -1,0 +1,53 @@
+"""The `semslam` command line: one thin entry point, one module per subcommand.
+
+Each subcommand lives in ``service/cmd_<name>.py`` and exposes
+
+    HELP: str                                   # one line for ``semslam --help``
+    def add_arguments(parser) -> None           # declare its flags
+    def run(args) -> int                        # do the work, return the exit code
+
+Command modules import their heavy dependencies (Zenoh, OpenCV, SQLAlchemy) inside ``run`` so that
+``semslam --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+
+#: Subcommands in the order ``semslam --help`` lists them.
+COMMANDS = ("serve", "replay", "run_sequence", "evaluate", "simulate", "export", "demo")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="semslam", description="Topological semantic mapping for mobile robots.")
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMANDS:
+        try:
+            module = importlib.import_module(f"service.cmd_{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name == f"service.cmd_{name}":
+                continue  # subcommand not built yet
+            raise
+        cmd = sub.add_parser(name.replace("_", "-"), help=module.HELP, description=module.HELP)
+        module.add_arguments(cmd)
+        cmd.set_defaults(func=module.run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    level = logging.WARNING - 10 * min(args.verbose + 1, 2)
+    logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
