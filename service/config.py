@@ -6,12 +6,16 @@ Environment variables use ``__`` between section and field, e.g. ``SEMSLAM_STORA
 
 from __future__ import annotations
 
+import re
 import tomllib
 from pathlib import Path
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
+
+#: A robot id (or daemon id) is one Zenoh key chunk: no ``/``, no wildcards, never starting with ``@``.
+ROBOT_ID_PATTERN = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.\-]{0,63}")
 
 
 class _Section(BaseModel):
@@ -46,13 +50,105 @@ class StorageSettings(_Section):
 
 
 class ZenohSettings(_Section):
-    """The Zenoh session(s) of the daemon."""
+    """The Zenoh session of the daemon (and the defaults of ``semslam replay``).
 
-    mode: str = Field("peer", pattern="^(peer|client|router)$")
-    listen: list[str] = Field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
-    connect: list[str] = Field(default_factory=list)
-    multicast_scouting: bool = False
-    extra_json5: str = Field("", description="extra Zenoh config (JSON5 object) merged over the above")
+    The library's own default listens on every interface; semslam listens on loopback only unless told otherwise.
+    """
+
+    mode: str = Field("peer", pattern="^(peer|client|router)$", description="Zenoh mode: peer, client or router")
+    listen: list[str] = Field(
+        default_factory=lambda: ["tcp/127.0.0.1:7447"], description="endpoints to listen on, e.g. tcp/0.0.0.0:7447"
+    )
+    connect: list[str] = Field(default_factory=list, description="endpoints to connect to, e.g. tcp/10.0.0.2:7447")
+    multicast_scouting: bool = Field(False, description="discover peers by UDP multicast")
+    gossip_scouting: bool = Field(False, description="learn of further peers from connected ones")
+    extra_json5: str = Field(
+        "", description="extra Zenoh config as a JSON5 object, merged over the above (any key of the Zenoh config)"
+    )
+
+    @field_validator("listen", "connect")
+    @classmethod
+    def _endpoints(cls, values: list[str]) -> list[str]:
+        for v in values:
+            if "/" not in v or v.startswith("/") or v.endswith("/"):
+                raise ValueError(f"not a Zenoh endpoint: {v!r} (expected e.g. tcp/127.0.0.1:7447)")
+        return values
+
+    @field_validator("extra_json5")
+    @classmethod
+    def _json5(cls, value: str) -> str:
+        if value.strip():
+            import zenoh  # local: keep `import service.config` light
+
+            try:
+                zenoh.Config.from_json5(value)
+            except Exception as exc:
+                raise ValueError(f"extra_json5 is not a valid Zenoh config: {exc}") from None
+        return value
+
+
+class Ros2TopicSettings(_Section):
+    """One ROS 2 image topic to follow, published through rmw_zenoh or zenoh-bridge-ros2dds (no ROS needed)."""
+
+    topic: str = Field(..., min_length=2, description="ROS 2 topic name, e.g. /robot1/camera/image_raw")
+    message: str = Field("image", pattern="^(image|compressed)$", description="sensor_msgs Image or CompressedImage")
+    transport: str = Field("rmw_zenoh", pattern="^(rmw_zenoh|bridge)$", description="rmw_zenoh or zenoh-bridge-ros2dds")
+    domain_id: int = Field(0, ge=0, le=232, description="ROS_DOMAIN_ID (rmw_zenoh keys start with it)")
+    bridge_namespace: str = Field("", description="zenoh-bridge-ros2dds namespace prefixed to the topic, if any")
+    robot_id: str | None = Field(None, description="robot id for this topic; default: the topic's first name part")
+    key: str | None = Field(None, description="explicit Zenoh key expression (overrides the one built from the above)")
+
+    @field_validator("topic")
+    @classmethod
+    def _topic(cls, value: str) -> str:
+        if not value.strip("/") or any(c in value for c in "*$#? "):
+            raise ValueError(f"not a ROS 2 topic name: {value!r}")
+        return value
+
+    @field_validator("robot_id")
+    @classmethod
+    def _robot(cls, value: str | None) -> str | None:
+        if value is not None and not ROBOT_ID_PATTERN.fullmatch(value):
+            raise ValueError(f"robot_id {value!r} must match {ROBOT_ID_PATTERN.pattern}")
+        return value
+
+
+class IngestSettings(_Section):
+    """How frames come in: bounded per-robot queues, limits on what is accepted, ROS 2 topics."""
+
+    queue_size: int = Field(4, ge=1, le=100_000, description="frames waiting per robot before the policy applies")
+    queue_policy: str = Field(
+        "drop_oldest", pattern="^(drop_oldest|drop_newest)$", description="full queue: drop_oldest keeps the newest"
+    )
+    receive_buffer: int = Field(
+        64, ge=1, le=100_000, description="Zenoh ring channel between the network and the receive thread"
+    )
+    workers: int = Field(2, ge=1, le=64, description="processing threads (one robot is never processed by two at once)")
+    max_payload_bytes: int = Field(16 * 1024 * 1024, ge=1024, description="larger payloads are rejected (16 MiB)")
+    max_image_pixels: int = Field(4096 * 4096, ge=1, description="decoded width x height above this is rejected")
+    max_robots: int = Field(256, ge=1, description="frames from further robot ids are rejected")
+    native_frames: bool = Field(True, description="subscribe to semslam/v1/robots/*/frames")
+    ros2: list[Ros2TopicSettings] = Field(default_factory=list, description="ROS 2 image topics to follow")
+    reject_log_interval_s: float = Field(5.0, gt=0.0, description="at most one log line per reason per interval")
+
+
+class DaemonSettings(_Section):
+    """The `semslam serve` process."""
+
+    daemon_id: str | None = Field(None, description="liveliness token id; default: semslam-<host>-<pid>")
+    stats_log_interval_s: float = Field(30.0, ge=0.0, description="info log of the statistics every N s (0: off)")
+    events_every_frame: bool = Field(
+        True, description="publish an event for every processed frame, not only new places and revisits"
+    )
+    shutdown_timeout_s: float = Field(5.0, gt=0.0, description="wait at most this long for the frame in hand")
+    query_workers: int = Field(4, ge=1, le=64, description="threads answering map queries over Zenoh")
+
+    @field_validator("daemon_id")
+    @classmethod
+    def _daemon_id(cls, value: str | None) -> str | None:
+        if value is not None and not ROBOT_ID_PATTERN.fullmatch(value):
+            raise ValueError(f"daemon_id {value!r} must match {ROBOT_ID_PATTERN.pattern}")
+        return value
 
 
 class HttpSettings(_Section):
@@ -71,6 +167,8 @@ class Settings(BaseSettings):
     storage: StorageSettings = Field(default_factory=StorageSettings)
     zenoh: ZenohSettings = Field(default_factory=ZenohSettings)
     http: HttpSettings = Field(default_factory=HttpSettings)
+    ingest: IngestSettings = Field(default_factory=IngestSettings)
+    daemon: DaemonSettings = Field(default_factory=DaemonSettings)
 
     @classmethod
     def settings_customise_sources(
