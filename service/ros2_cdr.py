@@ -1,0 +1,219 @@
+"""Zero-copy CDR parsing of ``sensor_msgs/msg/Image`` and ``sensor_msgs/msg/CompressedImage`` into numpy.
+
+ROS 2 robots publish these through rmw_zenoh (CDR with a 4-byte encapsulation header and a 33-byte attachment)
+or through zenoh-bridge-ros2dds (the DDS serialized payload, which starts with the same 4-byte header). The pixel
+data is never copied: the returned arrays are views into the payload buffer.
+
+Layout (XCDR1 / plain XCDR2 of final structs; alignment is relative to the byte after the encapsulation header)::
+
+    Image:           Header(stamp: int32 sec, uint32 nanosec; frame_id: string)
+                     uint32 height, uint32 width, string encoding, uint8 is_bigendian, uint32 step, sequence<uint8> data
+    CompressedImage: Header, string format, sequence<uint8> data
+    string:          uint32 length (including the terminating NUL), bytes, NUL
+    sequence<uint8>: uint32 length, bytes
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "CdrError",
+    "RosImage",
+    "RosCompressedImage",
+    "RmwAttachment",
+    "parse_image",
+    "parse_compressed_image",
+    "parse_rmw_attachment",
+    "image_array",
+    "PIXEL_FORMATS",
+]
+
+#: Encapsulation identifiers (bytes 0-1, big-endian) -> byte order. PL_CDR (parameter lists) is not used by
+#: sensor_msgs and is rejected.
+_ENCAPSULATIONS = {0x0000: ">", 0x0001: "<", 0x0006: ">", 0x0007: "<"}  # CDR_BE, CDR_LE, CDR2_BE, CDR2_LE
+
+#: ROS image encoding -> (channels, numpy dtype kind, bytes per channel). Bayer / YUV encodings are not supported.
+PIXEL_FORMATS: dict[str, tuple[int, int]] = {
+    "mono8": (1, 1),
+    "8UC1": (1, 1),
+    "mono16": (1, 2),
+    "16UC1": (1, 2),
+    "bgr8": (3, 1),
+    "rgb8": (3, 1),
+    "8UC3": (3, 1),
+    "bgra8": (4, 1),
+    "rgba8": (4, 1),
+    "8UC4": (4, 1),
+}
+
+_MAX_STRING = 4096  # frame_id / encoding / format longer than this are not sensible: treated as corrupt
+
+
+class CdrError(ValueError):
+    """The bytes are not a CDR message of the expected type (the reason is in the message)."""
+
+
+@dataclass(frozen=True)
+class RosImage:
+    stamp: float  # header.stamp in seconds
+    frame_id: str
+    height: int
+    width: int
+    encoding: str
+    is_bigendian: bool
+    step: int
+    data: memoryview  # view into the payload, len == step * height checked by image_array
+
+
+@dataclass(frozen=True)
+class RosCompressedImage:
+    stamp: float
+    frame_id: str
+    format: str  # e.g. "jpeg", "png", "rgb8; jpeg compressed bgr8"
+    data: memoryview
+
+
+@dataclass(frozen=True)
+class RmwAttachment:
+    sequence_number: int
+    source_timestamp_ns: int
+    gid: bytes
+
+
+class _Reader:
+    __slots__ = ("buf", "pos", "order")
+
+    def __init__(self, buf) -> None:
+        mv = memoryview(buf).cast("B")
+        if len(mv) < 4:
+            raise CdrError(f"CDR payload of {len(mv)} bytes is shorter than the 4-byte encapsulation header")
+        rep = (mv[0] << 8) | mv[1]
+        order = _ENCAPSULATIONS.get(rep)
+        if order is None:
+            raise CdrError(f"unsupported CDR encapsulation 0x{rep:04x}")
+        self.buf = mv[4:]
+        self.pos = 0
+        self.order = order
+
+    def _need(self, n: int) -> None:
+        if self.pos + n > len(self.buf):
+            raise CdrError(f"CDR truncated: need {n} bytes at offset {self.pos + 4}, have {len(self.buf) - self.pos}")
+
+    def u32(self) -> int:
+        self.pos = (self.pos + 3) & ~3
+        self._need(4)
+        (v,) = struct.unpack_from(self.order + "I", self.buf, self.pos)
+        self.pos += 4
+        return v
+
+    def i32(self) -> int:
+        self.pos = (self.pos + 3) & ~3
+        self._need(4)
+        (v,) = struct.unpack_from(self.order + "i", self.buf, self.pos)
+        self.pos += 4
+        return v
+
+    def u8(self) -> int:
+        self._need(1)
+        v = self.buf[self.pos]
+        self.pos += 1
+        return v
+
+    def string(self) -> str:
+        n = self.u32()
+        if n == 0:  # some writers emit a zero length for the empty string
+            return ""
+        if n > _MAX_STRING:
+            raise CdrError(f"CDR string of {n} bytes at offset {self.pos} is implausible")
+        self._need(n)
+        raw = self.buf[self.pos : self.pos + n]
+        self.pos += n
+        if raw[-1] != 0:
+            raise CdrError("CDR string is not NUL-terminated")
+        try:
+            return bytes(raw[:-1]).decode("utf-8")
+        except UnicodeDecodeError:
+            raise CdrError("CDR string is not UTF-8") from None
+
+    def octets(self) -> memoryview:
+        n = self.u32()
+        self._need(n)
+        out = self.buf[self.pos : self.pos + n]
+        self.pos += n
+        return out
+
+    def header(self) -> tuple[float, str]:
+        sec = self.i32()
+        nanosec = self.u32()
+        if nanosec >= 1_000_000_000:
+            raise CdrError(f"header.stamp.nanosec {nanosec} out of range")
+        return sec + nanosec * 1e-9, self.string()
+
+
+def parse_image(buf) -> RosImage:
+    """``sensor_msgs/msg/Image`` from CDR bytes (with the encapsulation header); pixel data stays in ``buf``."""
+    r = _Reader(buf)
+    stamp, frame_id = r.header()
+    height = r.u32()
+    width = r.u32()
+    encoding = r.string()
+    is_bigendian = r.u8()
+    step = r.u32()
+    data = r.octets()
+    if is_bigendian > 1:
+        raise CdrError(f"is_bigendian = {is_bigendian}")
+    return RosImage(stamp, frame_id, height, width, encoding, bool(is_bigendian), step, data)
+
+
+def parse_compressed_image(buf) -> RosCompressedImage:
+    """``sensor_msgs/msg/CompressedImage`` from CDR bytes; the compressed data stays in ``buf``."""
+    r = _Reader(buf)
+    stamp, frame_id = r.header()
+    fmt = r.string()
+    data = r.octets()
+    return RosCompressedImage(stamp, frame_id, fmt, data)
+
+
+def image_array(msg: RosImage) -> np.ndarray:
+    """The pixels of ``msg`` as an (H, W) or (H, W, C) uint8 / uint16 view (no copy); channel order as encoded.
+
+    Raises ``CdrError`` for an unsupported encoding or when ``step`` / the data length do not match the size."""
+    fmt = PIXEL_FORMATS.get(msg.encoding)
+    if fmt is None:
+        raise CdrError(f"unsupported image encoding {msg.encoding!r}")
+    channels, depth = fmt
+    row = msg.width * channels * depth
+    if msg.width == 0 or msg.height == 0:
+        raise CdrError(f"empty image {msg.width}x{msg.height}")
+    if msg.step < row:
+        raise CdrError(f"step {msg.step} < width * bytes per pixel {row}")
+    if len(msg.data) != msg.step * msg.height:
+        raise CdrError(f"data has {len(msg.data)} bytes, step * height = {msg.step * msg.height}")
+    rows = np.frombuffer(msg.data, dtype=np.uint8).reshape(msg.height, msg.step)[:, :row]
+    if depth == 2:
+        rows = rows.view(">u2" if msg.is_bigendian else "<u2")
+    return rows.reshape(msg.height, msg.width, channels) if channels > 1 else rows
+
+
+_RMW_ATTACHMENT = struct.Struct("<qqB16s")  # seq, source timestamp (ns), gid length (16), gid: 33 bytes
+
+
+def parse_rmw_attachment(att) -> RmwAttachment:
+    """The 33-byte rmw_zenoh attachment: int64 LE sequence number, int64 LE source timestamp (ns), length byte
+    (16), 16-byte publisher GID."""
+    b = bytes(att)
+    if len(b) != _RMW_ATTACHMENT.size:
+        raise CdrError(f"rmw_zenoh attachment has {len(b)} bytes, expected {_RMW_ATTACHMENT.size}")
+    seq, ts, n, gid = _RMW_ATTACHMENT.unpack(b)
+    if n != 16:
+        raise CdrError(f"rmw_zenoh attachment GID length byte is {n}, expected 16")
+    return RmwAttachment(seq, ts, gid)
+
+
+def build_rmw_attachment(seq: int, source_timestamp_ns: int, gid: bytes = bytes(16)) -> bytes:
+    """The rmw_zenoh attachment for a publisher (used by tests and ``semslam replay --ros2``)."""
+    return _RMW_ATTACHMENT.pack(seq, source_timestamp_ns, 16, gid.ljust(16, b"\0")[:16])
