@@ -1,0 +1,121 @@
+"""A vectorised grid raycaster: walls by DDA over the plan for all image columns at once, floor and ceiling by
+per-pixel casting, textures sampled with distance-selected mip levels.
+
+No per-pixel Python loop: the only loop is over DDA steps (at most the plan's width + height), each step
+advancing every still-flying ray together.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from simulator.textures import T
+from simulator.world import World
+
+DEFAULT_FOV_DEG = 70.0
+
+
+def _cast_walls(world: World, px: float, py: float, rdx: np.ndarray, rdy: np.ndarray):
+    """DDA (Amanatides & Woo) for every ray: returns perpendicular distance, side (0: x face, 1: y face),
+    the hit coordinate along the face in 0..1, and the area id of the last free cell the ray crossed."""
+    amap = world.area_map
+    h, w = amap.shape
+    n = rdx.shape[0]
+    with np.errstate(divide="ignore"):
+        ddx = np.where(rdx == 0, 1e30, np.abs(1.0 / rdx))
+        ddy = np.where(rdy == 0, 1e30, np.abs(1.0 / rdy))
+    mx = np.full(n, int(np.floor(px)))
+    my = np.full(n, int(np.floor(py)))
+    stepx = np.where(rdx < 0, -1, 1)
+    stepy = np.where(rdy < 0, -1, 1)
+    sidex = np.where(rdx < 0, (px - mx) * ddx, (mx + 1.0 - px) * ddx)
+    sidey = np.where(rdy < 0, (py - my) * ddy, (my + 1.0 - py) * ddy)
+    start_area = int(amap[my[0], mx[0]]) if 0 <= my[0] < h and 0 <= mx[0] < w else -1
+    if start_area < 0:
+        raise ValueError(f"camera at ({px:.2f}, {py:.2f}) is inside a wall or outside the plan")
+    last_area = np.full(n, start_area, dtype=np.int64)
+    side = np.zeros(n, dtype=np.int8)
+    hit = np.zeros(n, dtype=bool)
+    for _ in range(h + w + 2):
+        flying = ~hit
+        if not flying.any():
+            break
+        go_x = flying & (sidex < sidey)
+        go_y = flying & ~go_x
+        sidex = np.where(go_x, sidex + ddx, sidex)
+        mx = np.where(go_x, mx + stepx, mx)
+        sidey = np.where(go_y, sidey + ddy, sidey)
+        my = np.where(go_y, my + stepy, my)
+        side = np.where(go_x, 0, np.where(go_y, 1, side)).astype(np.int8)
+        inside = (mx >= 0) & (mx < w) & (my >= 0) & (my < h)
+        cell = np.where(inside, amap[np.clip(my, 0, h - 1), np.clip(mx, 0, w - 1)], -1)
+        newly = flying & (cell < 0)
+        last_area = np.where(flying & ~newly, cell, last_area)
+        hit |= newly
+    perp = np.where(side == 0, sidex - ddx, sidey - ddy)
+    perp = np.maximum(perp, 1e-4)
+    along = np.where(side == 0, py + perp * rdy, px + perp * rdx)
+    u = along - np.floor(along)
+    u = np.where(((side == 0) & (rdx > 0)) | ((side == 1) & (rdy < 0)), 1.0 - u, u)
+    return perp, side, u, last_area
+
+
+def render(
+    world: World,
+    x: float,
+    y: float,
+    heading: float,
+    size: tuple[int, int] = (640, 480),
+    fov_deg: float = DEFAULT_FOV_DEG,
+    noise_sigma: float = 0.0,
+    rng: np.random.Generator | None = None,
+) -> np.ndarray:
+    """The camera image at pose ``(x, y, heading)`` (metres, radians from +x towards +y) as ``(H, W, 3)`` BGR
+    uint8, ``size = (width, height)``. ``noise_sigma`` adds Gaussian sensor noise (grey levels)."""
+    width, height = int(size[0]), int(size[1])
+    if width < 8 or height < 8:
+        raise ValueError(f"image size {width}x{height} is too small (at least 8x8)")
+    f = (width / 2.0) / np.tan(np.radians(fov_deg) / 2.0)
+    fx, fy = np.cos(heading), np.sin(heading)
+    rx, ry = -fy, fx  # camera right (y points down the plan)
+    camx = (np.arange(width) + 0.5 - width / 2.0) / f
+    rdx = fx + rx * camx
+    rdy = fy + ry * camx
+    perp, side, u_wall, wall_area = _cast_walls(world, x, y, rdx, rdy)
+
+    wh, ch = world.wall_height, world.camera_height
+    horizon = height / 2.0
+    yc = np.arange(height) + 0.5
+    # height above the floor of the wall point each pixel would show
+    z = ch + (horizon - yc)[:, None] * perp[None, :] / f
+    is_wall = (z >= 0.0) & (z < wh)
+    below = (yc > horizon)[:, None]
+    with np.errstate(divide="ignore"):
+        d_row = np.where(yc > horizon, f * ch / (yc - horizon), f * (wh - ch) / (horizon - yc))
+    wx = x + d_row[:, None] * rdx[None, :]
+    wy = y + d_row[:, None] * rdy[None, :]
+    area = world.area_at(wx, wy)
+    area = np.where(area < 0, wall_area[None, :], area)  # rounding at a wall's foot
+    tex_id = np.where(below, world.floor_tex[area], world.ceil_tex[area])
+    reps = world.wall_repeats[wall_area]
+    tex_id = np.where(is_wall, world.wall_tex[wall_area][None, :], tex_id)
+
+    zr = z * (reps / wh)[None, :]
+    u = np.where(is_wall, np.broadcast_to(u_wall[None, :], z.shape), wx - np.floor(wx))
+    v = np.where(is_wall, 1.0 - (zr - np.floor(zr)), wy - np.floor(wy))
+    dist = np.where(is_wall, np.broadcast_to(perp[None, :], z.shape), d_row[:, None])
+    # texels per pixel: walls ~ T * d / f; floor and ceiling are seen at a grazing angle, so more in depth
+    grazing = np.where(is_wall, 1.0, np.sqrt(np.maximum(dist / np.where(below, ch, wh - ch), 1.0)))
+    footprint = T * dist / f * grazing
+    level = np.clip(np.floor(np.log2(np.maximum(footprint, 1.0))), 0, world.textures.shape[1] - 1).astype(np.intp)
+    ui = np.minimum((u * T).astype(np.intp), T - 1)
+    vi = np.minimum((v * T).astype(np.intp), T - 1)
+    rgb = world.textures[tex_id, level, vi, ui]  # (H, W, 3)
+
+    shade = 0.3 + 0.7 * np.exp(-dist / 9.0)
+    shade = np.where(is_wall & (side[None, :] == 1), shade * 0.82, shade)
+    img = rgb * shade[..., None] * 255.0
+    if noise_sigma > 0:
+        rng = rng if rng is not None else np.random.default_rng(0)
+        img = img + rng.normal(0.0, noise_sigma, img.shape)
+    return np.clip(img[..., ::-1] + 0.5, 0, 255).astype(np.uint8)
