@@ -1,0 +1,184 @@
+"""Fuzzy ART (Carpenter, Grossberg & Rosen 1991; thesis 4.1.4): patch signatures -> categories (short-term memory).
+
+* Complement coding: ``I = [x, 1 - x]`` for ``x`` in [0, 1]^d, so ``|I| = d`` (thesis ``ART_Complement_Code``).
+* Choice: ``T_j = |I ^ w_j| / (alpha + |w_j|)`` (``^`` = element-wise min, ``|.|`` = L1 norm).
+* Vigilance (match) test: ``|I ^ w_j| / |I| >= rho``; the category with the highest ``T_j`` among those that pass
+  resonates (equivalent to search-with-reset in order of ``T_j``; ties take the lowest category id).
+* Learning: ``w_j <- beta (I ^ w_j) + (1 - beta) w_j``; when no category passes, a new one is created with
+  ``w = I`` (fast commitment).
+
+Defaults rho = 0.885 (thesis 4.1.4), alpha = 1e-6, beta = 1.0 (fast learning).
+
+**Online.** The thesis retrained a fresh network on every signature seen so far, every frame (a cost that grows
+without bound, and categories that may be renumbered). Here each patch is categorised and learned exactly once, in
+order, when its frame arrives; within a frame the patches are learned sequentially in row-major order (a later patch
+can join a category created by an earlier one of the same frame). The work is vectorised over categories, not over
+patches. Category ids are dense ``0..n-1`` and never change once given. ``categorize`` applies the same choice and
+vigilance test without learning (``-1`` where no category passes).
+
+State (weights, member counts, parameters) round-trips exactly through a plain JSON-serialisable dict.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+STATE_VERSION = 1
+
+
+class FuzzyART:
+    """Online Fuzzy ART over ``dim``-dimensional signatures in [0, 1] (complement coded to ``2 * dim``)."""
+
+    def __init__(self, dim: int, vigilance: float = 0.885, alpha: float = 1e-6, beta: float = 1.0):
+        if int(dim) < 1:
+            raise ValueError(f"dim must be >= 1, got {dim}")
+        if not 0.0 <= vigilance <= 1.0:
+            raise ValueError(f"vigilance must be in [0, 1], got {vigilance}")
+        if not alpha > 0.0:
+            raise ValueError(f"alpha must be > 0, got {alpha}")
+        if not 0.0 < beta <= 1.0:
+            raise ValueError(f"beta must be in (0, 1], got {beta}")
+        self.dim = int(dim)
+        self.vigilance = float(vigilance)
+        self.alpha = float(alpha)
+        self.beta = float(beta)
+        self._n = 0
+        self._w = np.empty((16, 2 * self.dim), dtype=np.float64)
+        self._wsum = np.empty(16, dtype=np.float64)
+        self._counts = np.zeros(16, dtype=np.int64)
+
+    # ---- read-only views -------------------------------------------------------------------------
+    @property
+    def n_categories(self) -> int:
+        return self._n
+
+    @property
+    def weights(self) -> np.ndarray:
+        """(n_categories, 2 * dim) category weights (a read-only view)."""
+        v = self._w[: self._n]
+        v.flags.writeable = False
+        return v
+
+    @property
+    def counts(self) -> np.ndarray:
+        """(n_categories,) number of patches learned into each category (a read-only view)."""
+        v = self._counts[: self._n]
+        v.flags.writeable = False
+        return v
+
+    # ---- helpers ---------------------------------------------------------------------------------
+    def _check(self, signatures: np.ndarray) -> np.ndarray:
+        x = np.asarray(signatures, dtype=np.float64)
+        if x.ndim == 1:
+            x = x[None, :]
+        if x.ndim != 2 or x.shape[1] != self.dim:
+            raise ValueError(f"signatures must have shape (n, {self.dim}), got {np.shape(signatures)}")
+        if not np.isfinite(x).all():
+            raise ValueError("signatures contain NaN or infinite values")
+        if x.size and (x.min() < 0.0 or x.max() > 1.0):
+            raise ValueError("signatures must lie in [0, 1] (complement coding)")
+        return x
+
+    @staticmethod
+    def complement_code(x: np.ndarray) -> np.ndarray:
+        """``I = [x, 1 - x]`` (thesis ``ART_Complement_Code``)."""
+        x = np.asarray(x, dtype=np.float64)
+        return np.concatenate([x, 1.0 - x], axis=-1)
+
+    def _grow(self) -> None:
+        cap = self._w.shape[0] * 2
+        w = np.empty((cap, 2 * self.dim), dtype=np.float64)
+        w[: self._n] = self._w[: self._n]
+        ws = np.empty(cap, dtype=np.float64)
+        ws[: self._n] = self._wsum[: self._n]
+        c = np.zeros(cap, dtype=np.int64)
+        c[: self._n] = self._counts[: self._n]
+        self._w, self._wsum, self._counts = w, ws, c
+
+    def _new_category(self, i_vec: np.ndarray) -> int:
+        if self._n == self._w.shape[0]:
+            self._grow()
+        j = self._n
+        self._w[j] = i_vec
+        self._wsum[j] = i_vec.sum()
+        self._counts[j] = 1
+        self._n += 1
+        return j
+
+    # ---- the algorithm ---------------------------------------------------------------------------
+    def learn(self, signatures: np.ndarray) -> np.ndarray:
+        """Categorise and learn each signature once, in order; returns the category id of each (may create ids)."""
+        x = self._check(signatures)
+        coded = self.complement_code(x)
+        out = np.empty(len(coded), dtype=np.int64)
+        rho_norm = self.vigilance * self.dim  # |I| = dim under complement coding
+        for i, i_vec in enumerate(coded):
+            n = self._n
+            if n:
+                w = self._w[:n]
+                match = np.minimum(w, i_vec).sum(axis=1)
+                choice = match / (self.alpha + self._wsum[:n])
+                choice[match < rho_norm] = -1.0
+                j = int(np.argmax(choice))
+                if choice[j] >= 0.0:
+                    if self.beta == 1.0:
+                        new_w = np.minimum(w[j], i_vec)
+                    else:
+                        new_w = self.beta * np.minimum(w[j], i_vec) + (1.0 - self.beta) * w[j]
+                    self._w[j] = new_w
+                    self._wsum[j] = new_w.sum()
+                    self._counts[j] += 1
+                    out[i] = j
+                    continue
+            out[i] = self._new_category(i_vec)
+        return out
+
+    def categorize(self, signatures: np.ndarray) -> np.ndarray:
+        """Category id of each signature without learning; ``-1`` where no category passes the vigilance test."""
+        x = self._check(signatures)
+        n = self._n
+        if n == 0 or len(x) == 0:
+            return np.full(len(x), -1, dtype=np.int64)
+        coded = self.complement_code(x)
+        w = self._w[:n]
+        match = np.minimum(coded[:, None, :], w[None, :, :]).sum(axis=2)  # (p, n)
+        choice = match / (self.alpha + self._wsum[:n])[None, :]
+        choice[match < self.vigilance * self.dim] = -1.0
+        best = np.argmax(choice, axis=1)
+        ok = choice[np.arange(len(x)), best] >= 0.0
+        return np.where(ok, best, -1).astype(np.int64)
+
+    # ---- state -----------------------------------------------------------------------------------
+    def to_state(self) -> dict:
+        """JSON-serialisable state; ``from_state(to_state())`` reproduces this network exactly."""
+        return {
+            "version": STATE_VERSION,
+            "dim": self.dim,
+            "vigilance": self.vigilance,
+            "alpha": self.alpha,
+            "beta": self.beta,
+            "weights": self._w[: self._n].tolist(),
+            "counts": self._counts[: self._n].tolist(),
+        }
+
+    @classmethod
+    def from_state(cls, state: dict) -> FuzzyART:
+        if int(state.get("version", -1)) != STATE_VERSION:
+            raise ValueError(f"unsupported FuzzyART state version {state.get('version')!r}")
+        art = cls(int(state["dim"]), float(state["vigilance"]), float(state["alpha"]), float(state["beta"]))
+        w = np.asarray(state["weights"], dtype=np.float64).reshape(-1, 2 * art.dim)
+        counts = np.asarray(state["counts"], dtype=np.int64).reshape(-1)
+        if len(counts) != len(w):
+            raise ValueError(f"FuzzyART state has {len(w)} weight rows but {len(counts)} counts")
+        cap = max(16, len(w))
+        art._w = np.empty((cap, 2 * art.dim), dtype=np.float64)
+        art._w[: len(w)] = w
+        art._wsum = np.empty(cap, dtype=np.float64)
+        art._wsum[: len(w)] = w.sum(axis=1)
+        art._counts = np.zeros(cap, dtype=np.int64)
+        art._counts[: len(w)] = counts
+        art._n = len(w)
+        return art
+
+    def __repr__(self) -> str:
+        return f"FuzzyART(dim={self.dim}, vigilance={self.vigilance}, categories={self._n})"

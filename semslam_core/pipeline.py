@@ -1,0 +1,120 @@
+"""One frame through the thesis pipeline (thesis 3.1, Fig. 3.3).
+
+    frame (any size, grey/BGR)
+      -> patch grid (8 x 5)                         patch_grid
+      -> patch signatures (Tamura, [0, 1])          patch_signature
+      -> Fuzzy ART categories (online)              fuzzy_art
+      -> clusters (4-connected, size >= 2)          clusters
+      -> semantic descriptor (quadrants, tags)      semantic_descriptor
+    [ -> comparison with the reference -> FIS similarity -> new place?   location_resolver ]
+    [ -> best-fit patches of the used categories                          patch_memory      ]
+
+``SemanticPipeline.describe_frame`` runs the stages up to the semantic descriptor (with per-stage timings);
+``SemanticPipeline.step`` also runs the location resolver and the patch memory held by the pipeline.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .fuzzy_art import FuzzyART
+from .fuzzy_inference import SimilarityFIS
+from .location_resolver import LocationResolver, ResolverDecision
+from .patch_grid import PatchGrid, check_frame, patch_view, to_bgr_uint8
+from .patch_memory import PatchMemory
+from .patch_signature import SignatureConfig, patch_signatures
+from .semantic_descriptor import SemanticDescriptor, describe
+
+
+@dataclass(frozen=True)
+class CoreConfig:
+    grid: PatchGrid = field(default_factory=PatchGrid)
+    signature: SignatureConfig = field(default_factory=SignatureConfig)
+    vigilance: float = 0.885
+    alpha: float = 1e-6
+    beta: float = 1.0
+    place_threshold: float = 5.0
+    size_weight: float = 1.0
+    quadrant_weight: float = 1.0
+    relationship_weight: float = 1.0
+    min_cluster_size: int = 2
+
+    def make_fis(self) -> SimilarityFIS:
+        return SimilarityFIS(self.size_weight, self.quadrant_weight, self.relationship_weight)
+
+    def make_art(self) -> FuzzyART:
+        return FuzzyART(self.signature.dim, self.vigilance, self.alpha, self.beta)
+
+
+@dataclass
+class FrameDescription:
+    category_grid: np.ndarray  # (rows, cols) int
+    signatures: np.ndarray  # (rows*cols, dim)
+    descriptor: SemanticDescriptor
+    new_categories: list[int]
+    timings_ms: dict[str, float]
+
+    @property
+    def used_categories(self) -> set[int]:
+        """Categories that appear in the semantic description (clusters of size >= 2; thesis 3.1.2)."""
+        return {c.category for c in self.descriptor.clusters}
+
+
+@dataclass
+class StepResult:
+    description: FrameDescription
+    decision: ResolverDecision
+    memory_changed: list[int]
+    timings_ms: dict[str, float]
+
+
+class SemanticPipeline:
+    def __init__(self, config: CoreConfig | None = None, art: FuzzyART | None = None,
+                 memory: PatchMemory | None = None):
+        self.config = config or CoreConfig()
+        if art is not None and art.dim != self.config.signature.dim:
+            raise ValueError(f"ART dim {art.dim} does not match signature dim {self.config.signature.dim}")
+        self.art = art if art is not None else self.config.make_art()
+        self.memory = memory if memory is not None else PatchMemory()
+        self.resolver = LocationResolver(self.config.place_threshold, self.config.make_fis())
+
+    def describe_frame(self, frame: np.ndarray, learn: bool = True) -> FrameDescription:
+        """Patch signatures -> categories (learned online unless ``learn=False``) -> clusters -> descriptor."""
+        cfg = self.config
+        t0 = time.perf_counter()
+        frame = check_frame(frame)
+        sig = patch_signatures(frame, cfg.grid, cfg.signature)
+        t1 = time.perf_counter()
+        n_before = self.art.n_categories
+        cats = self.art.learn(sig) if learn else self.art.categorize(sig)
+        t2 = time.perf_counter()
+        grid = cats.reshape(cfg.grid.rows, cfg.grid.cols)
+        descriptor = describe(grid, min_size=cfg.min_cluster_size)
+        t3 = time.perf_counter()
+        timings = {
+            "signatures": (t1 - t0) * 1e3,
+            "art": (t2 - t1) * 1e3,
+            "descriptor": (t3 - t2) * 1e3,
+            "total": (t3 - t0) * 1e3,
+        }
+        new = list(range(n_before, self.art.n_categories))
+        return FrameDescription(grid, sig, descriptor, new, timings)
+
+    def step(self, frame: np.ndarray, source: object = None, learn: bool = True) -> StepResult:
+        """``describe_frame`` + location resolver + patch memory (used categories only) for one frame."""
+        desc = self.describe_frame(frame, learn=learn)
+        t0 = time.perf_counter()
+        decision = self.resolver.update(desc.descriptor)
+        t1 = time.perf_counter()
+        patches = patch_view(to_bgr_uint8(frame), self.config.grid)
+        changed = self.memory.update(desc.category_grid, desc.signatures, patches, source,
+                                     used=desc.used_categories)
+        t2 = time.perf_counter()
+        timings = dict(desc.timings_ms)
+        timings["resolver"] = (t1 - t0) * 1e3
+        timings["memory"] = (t2 - t1) * 1e3
+        timings["total"] = desc.timings_ms["total"] + (t2 - t0) * 1e3
+        return StepResult(desc, decision, changed, timings)
