@@ -47,6 +47,11 @@ class StorageSettings(_Section):
     """Where the map lives."""
 
     database_url: str = Field("sqlite:///semslam.db", description="SQLAlchemy URL (sqlite:/// or postgresql+psycopg://)")
+    keep_last_frames: int | None = Field(
+        20, ge=0, description="retention: keep each place's reference frame and its last N frames (None: keep all)")
+    frame_sample_every: int = Field(
+        10, ge=0, description="besides keyframes (new place / revisit), keep every Nth frame (0: keyframes only)")
+    busy_timeout_s: float = Field(30.0, gt=0.0, description="how long a SQLite reader / writer waits for a lock")
 
 
 class ZenohSettings(_Section):

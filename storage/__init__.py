@@ -1,0 +1,39 @@
+"""The place graph database: places, frames, edges, short-term (Fuzzy ART) and long-term (patch) memory.
+
+SQLAlchemy 2.x; SQLite by default, PostgreSQL by URL, one interface for both (see docs/contracts.md, "storage").
+Imports only numpy, SQLAlchemy, networkx (never the api / service / network layers).
+"""
+
+from .graph import PlaceGraph
+from .records import (
+    EdgeRecord,
+    FrameRecord,
+    NotFoundError,
+    PatchEntry,
+    PlaceRecord,
+    RobotState,
+    SchemaVersionError,
+    SessionRecord,
+    StorageError,
+)
+from .schema import EDGE_KINDS, FRAME_KINDS, SCHEMA_VERSION
+from .store import MapStore, Writer, open_map_store
+
+__all__ = [
+    "EDGE_KINDS",
+    "FRAME_KINDS",
+    "SCHEMA_VERSION",
+    "EdgeRecord",
+    "FrameRecord",
+    "MapStore",
+    "NotFoundError",
+    "PatchEntry",
+    "PlaceGraph",
+    "PlaceRecord",
+    "RobotState",
+    "SchemaVersionError",
+    "SessionRecord",
+    "StorageError",
+    "Writer",
+    "open_map_store",
+]

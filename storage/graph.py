@@ -1,0 +1,185 @@
+"""``PlaceGraph``: an in-memory networkx view of the place graph.
+
+A ``networkx.MultiGraph`` (undirected: a robot can drive an edge both ways; multi: two places can be joined by
+a traversal and a revisit edge at once). Nodes are place ids with the place's fields as attributes; edges are
+keyed by edge id and carry ``src`` / ``dst`` (the direction first recorded), kind, score, robot, times, count.
+
+Loaded from the database on creation; ``refresh()`` applies what transactions committed since the last one
+(rows with ``rev`` above the high-water mark, see ``storage.store``), which is exact across processes: two
+daemons on one PostgreSQL database see each other's places and edges after a refresh. The store's own view
+(``store.graph()``) refreshes after each of the store's commits. Thread-safe: queries take a lock and return
+copies or plain lists.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import threading
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+import networkx as nx
+
+from .records import EdgeRecord, NotFoundError, PlaceRecord
+
+
+def _node_attrs(p: PlaceRecord) -> dict[str, Any]:
+    return {"first_seen": p.first_seen, "last_seen": p.last_seen, "visit_count": p.visit_count,
+            "reference_frame_id": p.reference_frame_id, "robots": p.robots, "label": p.label, "note": p.note,
+            "created_by": p.created_by}
+
+
+def _edge_attrs(e: EdgeRecord) -> dict[str, Any]:
+    return {"id": e.id, "src": e.src, "dst": e.dst, "kind": e.kind, "score": e.score, "robot_id": e.robot_id,
+            "created_at": e.created_at, "updated_at": e.updated_at, "count": e.count, "note": e.note}
+
+
+class PlaceGraph:
+    """The place graph in memory. ``PlaceGraph(store)`` loads it; ``store.graph()`` gives the store's shared one."""
+
+    def __init__(self, store, *, follow: bool = False) -> None:
+        self._store = store
+        self._lock = threading.RLock()
+        self._g = nx.MultiGraph()
+        self._hw = 0
+        self.refresh()
+        if follow:
+            store.add_commit_listener(lambda _rev: self.refresh())
+
+    # ------------------------------------------------------------------ keeping current
+    @property
+    def rev(self) -> int:
+        """High-water mark: every transaction with ``rev <= this`` is in the view."""
+        return self._hw
+
+    def refresh(self) -> int:
+        """Apply the changes committed since the last refresh; returns how many places + edges changed."""
+        with self._lock:
+            places, edges, top = self._store.changes_since(self._hw)
+            self._apply(places, edges)
+            self._hw = max(self._hw, top)
+            return len(places) + len(edges)
+
+    def reload(self) -> None:
+        """Drop everything and load the whole graph again."""
+        with self._lock:
+            self._g = nx.MultiGraph()
+            self._hw = 0
+            self.refresh()
+
+    def _apply(self, places: list[PlaceRecord], edges: list[EdgeRecord]) -> None:
+        g = self._g
+        if places:
+            g.add_nodes_from((p.id, _node_attrs(p)) for p in places)
+        for e in edges:
+            if e.removed:
+                if g.has_edge(e.src, e.dst, key=e.id):
+                    g.remove_edge(e.src, e.dst, key=e.id)
+            else:
+                g.add_edge(e.src, e.dst, key=e.id, **_edge_attrs(e))
+
+    # ------------------------------------------------------------------ queries
+    def __contains__(self, place_id: object) -> bool:
+        with self._lock:
+            return place_id in self._g
+
+    def __len__(self) -> int:
+        with self._lock:
+            return self._g.number_of_nodes()
+
+    @property
+    def number_of_places(self) -> int:
+        return len(self)
+
+    @property
+    def number_of_edges(self) -> int:
+        with self._lock:
+            return self._g.number_of_edges()
+
+    def place(self, place_id: int) -> dict[str, Any]:
+        with self._lock:
+            self._need(place_id)
+            return dict(self._g.nodes[place_id])
+
+    def _need(self, place_id: int) -> None:
+        if place_id not in self._g:
+            raise NotFoundError(f"no place {place_id} in the graph")
+
+    def _view(self, kinds: Iterable[str] | None) -> nx.MultiGraph:
+        if kinds is None:
+            return self._g
+        wanted = set(kinds)
+        return nx.subgraph_view(self._g, filter_edge=lambda u, v, k: self._g.edges[u, v, k]["kind"] in wanted)
+
+    def neighbours(self, place_id: int, *, kinds: Iterable[str] | None = None) -> list[int]:
+        """Places joined to ``place_id`` by an edge (of one of ``kinds``), sorted."""
+        with self._lock:
+            self._need(place_id)
+            return sorted(self._view(kinds).neighbors(place_id))
+
+    def edges_of(self, place_id: int) -> list[dict[str, Any]]:
+        with self._lock:
+            self._need(place_id)
+            return [dict(d) for _, _, d in self._g.edges(place_id, data=True)]
+
+    def shortest_path(self, src: int, dst: int, *, kinds: Iterable[str] | None = None) -> list[int] | None:
+        """Fewest-edges path of place ids from ``src`` to ``dst`` (networkx BFS), None when they are not joined."""
+        with self._lock:
+            self._need(src)
+            self._need(dst)
+            try:
+                return list(nx.shortest_path(self._view(kinds), src, dst))
+            except nx.NetworkXNoPath:
+                return None
+
+    def subgraph(self, *, robot: str | None = None, since: float | None = None, until: float | None = None,
+                 kinds: Iterable[str] | None = None) -> nx.MultiGraph:
+        """A copy of the places seen by ``robot`` / in [since, until] (same rule as ``MapStore.list_places``)
+        and the edges among them."""
+        with self._lock:
+            nodes = [n for n, d in self._g.nodes(data=True)
+                     if (robot is None or robot in d["robots"])
+                     and (since is None or d["last_seen"] >= since)
+                     and (until is None or d["first_seen"] <= until)]
+            return self._view(kinds).subgraph(nodes).copy()
+
+    def ego(self, place_id: int, radius: int = 1, *, kinds: Iterable[str] | None = None) -> nx.MultiGraph:
+        """A copy of the places within ``radius`` edges of ``place_id`` and the edges among them."""
+        with self._lock:
+            self._need(place_id)
+            return nx.ego_graph(self._view(kinds), place_id, radius=radius).copy()
+
+    def to_networkx(self) -> nx.MultiGraph:
+        with self._lock:
+            return self._g.copy()
+
+    # ------------------------------------------------------------------ export
+    def node_link(self, graph: nx.MultiGraph | None = None) -> dict[str, Any]:
+        """Node-link JSON (``networkx.node_link_data``, edges under ``"edges"``); robots as a list."""
+        g = self.to_networkx() if graph is None else graph
+        data = nx.node_link_data(g, edges="edges")
+        for n in data["nodes"]:
+            n["robots"] = list(n.get("robots", ()))
+        return data
+
+    def write_graphml(self, path: str | Path | io.BufferedIOBase, graph: nx.MultiGraph | None = None) -> None:
+        """GraphML (``networkx.write_graphml``): missing values dropped, robots joined with commas."""
+        g = self.to_networkx() if graph is None else graph
+        out = nx.MultiGraph()
+        for n, d in g.nodes(data=True):
+            attrs = {k: v for k, v in d.items() if v is not None}
+            attrs["robots"] = ",".join(d.get("robots", ()))
+            out.add_node(n, **attrs)
+        for u, v, k, d in g.edges(keys=True, data=True):
+            out.add_edge(u, v, key=k, **{a: b for a, b in d.items() if b is not None})
+        nx.write_graphml(out, path)
+
+    def graphml(self, graph: nx.MultiGraph | None = None) -> str:
+        buf = io.BytesIO()
+        self.write_graphml(buf, graph)
+        return buf.getvalue().decode("utf-8")
+
+    def node_link_json(self, graph: nx.MultiGraph | None = None) -> str:
+        return json.dumps(self.node_link(graph))

@@ -1,0 +1,119 @@
+"""Plain records that cross the storage boundary (no ORM objects leak out of ``storage``)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+
+class StorageError(RuntimeError):
+    """A map database problem the caller can act on (bad URL, missing map, invalid argument)."""
+
+
+class SchemaVersionError(StorageError):
+    """The database was made by an incompatible semslam version (or is not a semslam map at all)."""
+
+
+class NotFoundError(StorageError, KeyError):
+    """A place / frame / edge id that is not in the map."""
+
+    def __str__(self) -> str:  # KeyError would repr() the message
+        return str(self.args[0]) if self.args else "not found"
+
+
+@dataclass
+class FrameRecord:
+    """A kept frame. ``id`` is None on the way in and set on the way out.
+
+    ``category_grid``: (rows, cols) int array of Fuzzy ART categories (thesis 4.1.4); stored as int32.
+    ``descriptor``: ``SemanticDescriptor.to_dict()`` (JSON). ``vectors``: retrieval vectors by channel name,
+    opaque bytes (the revisit layer defines them). ``kind``: ``place`` (started a place), ``revisit`` (matched
+    as a revisit) or ``sampled`` (kept by the sampling of the other frames).
+    """
+
+    robot_id: str
+    seq: int
+    stamp: float
+    place_id: int
+    session_id: int | None = None
+    kind: str = "sampled"
+    category_grid: np.ndarray | None = None
+    descriptor: dict[str, Any] | None = None
+    vectors: dict[str, bytes] = field(default_factory=dict)
+    thumbnail: bytes | None = None
+    thumbnail_type: str | None = None
+    similarity: float | None = None
+    source: str | None = None
+    id: int | None = None
+
+
+@dataclass(frozen=True)
+class PlaceRecord:
+    """A place (graph node)."""
+
+    id: int
+    first_seen: float
+    last_seen: float
+    visit_count: int
+    reference_frame_id: int | None
+    robots: tuple[str, ...]
+    label: str | None
+    note: str | None
+    created_by: str | None
+    rev: int
+
+
+@dataclass(frozen=True)
+class EdgeRecord:
+    """An edge between two places. One row per unordered pair and kind: repeated additions bump ``count``,
+    ``updated_at`` and ``score`` (the latest)."""
+
+    id: int
+    src: int
+    dst: int
+    kind: str
+    score: float | None
+    robot_id: str | None
+    created_at: float
+    updated_at: float
+    count: int
+    note: str | None
+    removed: bool
+    rev: int
+
+
+@dataclass(frozen=True)
+class PatchEntry:
+    """Long-term memory: the best-fit patch of one category (thesis 3.1.2)."""
+
+    category: int
+    signature: np.ndarray
+    pixels: bytes
+    pixels_type: str
+    source_frame_id: int | None
+    source: str | None
+    distance: float
+    updated_at: float
+
+
+@dataclass(frozen=True)
+class RobotState:
+    """Where a robot was when its last frame was committed: lets a restarted writer continue."""
+
+    robot_id: str
+    first_seen: float
+    last_seen: float
+    last_place_id: int | None
+    last_frame_id: int | None
+    last_seq: int | None
+    last_session_id: int | None
+
+
+@dataclass(frozen=True)
+class SessionRecord:
+    id: int
+    robot_id: str
+    started: float
+    ended: float | None
