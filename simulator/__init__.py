@@ -10,8 +10,8 @@ twice. Everything is deterministic per seed.
         ...
 """
 
-from simulator.render import render
-from simulator.tour import TOUR, Tour, area_changes, ground_truth_revisits, make_tour
+from simulator.render import render, render_view
+from simulator.tour import TOUR, Tour, area_changes, ground_truth_revisits, make_tour, view_fractions
 from simulator.world import AREAS, World, build_world
 from simulator.writer import TourRun, generate_tour, iter_frames, parse_size
 
@@ -29,4 +29,6 @@ __all__ = [
     "make_tour",
     "parse_size",
     "render",
+    "render_view",
+    "view_fractions",
 ]

@@ -72,6 +72,21 @@ def render(
 ) -> np.ndarray:
     """The camera image at pose ``(x, y, heading)`` (metres, radians from +x towards +y) as ``(H, W, 3)`` BGR
     uint8, ``size = (width, height)``. ``noise_sigma`` adds Gaussian sensor noise (grey levels)."""
+    return render_view(world, x, y, heading, size, fov_deg, noise_sigma, rng)[0]
+
+
+def render_view(
+    world: World,
+    x: float,
+    y: float,
+    heading: float,
+    size: tuple[int, int] = (640, 480),
+    fov_deg: float = DEFAULT_FOV_DEG,
+    noise_sigma: float = 0.0,
+    rng: np.random.Generator | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``render`` plus what the camera sees: the fraction of the image's pixels showing each area's surfaces
+    (``(n_areas,)``, sums to 1)."""
     width, height = int(size[0]), int(size[1])
     if width < 8 or height < 8:
         raise ValueError(f"image size {width}x{height} is too small (at least 8x8)")
@@ -99,6 +114,8 @@ def render(
     tex_id = np.where(below, world.floor_tex[area], world.ceil_tex[area])
     reps = world.wall_repeats[wall_area]
     tex_id = np.where(is_wall, world.wall_tex[wall_area][None, :], tex_id)
+    seen = np.where(is_wall, wall_area[None, :], area)
+    view = np.bincount(seen.ravel(), minlength=len(world.names)) / seen.size
 
     zr = z * (reps / wh)[None, :]
     u = np.where(is_wall, np.broadcast_to(u_wall[None, :], z.shape), wx - np.floor(wx))
@@ -118,4 +135,4 @@ def render(
     if noise_sigma > 0:
         rng = rng if rng is not None else np.random.default_rng(0)
         img = img + rng.normal(0.0, noise_sigma, img.shape)
-    return np.clip(img[..., ::-1] + 0.5, 0, 255).astype(np.uint8)
+    return np.clip(img[..., ::-1] + 0.5, 0, 255).astype(np.uint8), view

@@ -131,6 +131,15 @@ def ground_truth_revisits(
     return out[np.lexsort((out[:, 1], out[:, 0]))]
 
 
-def area_changes(tour: Tour) -> np.ndarray:
-    """Frame indices where the camera's area differs from the previous frame's."""
-    return np.flatnonzero(np.diff(tour.area) != 0) + 1
+def area_changes(tour: Tour | np.ndarray) -> np.ndarray:
+    """Frame indices where the area (the camera's, or any per-frame area array) differs from the previous frame's."""
+    area = tour.area if isinstance(tour, Tour) else np.asarray(tour)
+    return np.flatnonzero(np.diff(area) != 0) + 1
+
+
+def view_fractions(world: World, tour: Tour, size: tuple[int, int] = (80, 60)) -> np.ndarray:
+    """``(N, n_areas)``: per frame, the fraction of the image showing each area's walls, floor and ceiling
+    (rendered at a fixed small ``size``, so it does not depend on the output resolution)."""
+    from simulator.render import render_view
+
+    return np.array([render_view(world, tour.x[i], tour.y[i], tour.heading[i], size)[1] for i in range(len(tour))])

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from simulator.render import DEFAULT_FOV_DEG, render
-from simulator.tour import Tour, area_changes, ground_truth_revisits, make_tour
+from simulator.tour import Tour, area_changes, ground_truth_revisits, make_tour, view_fractions
 from simulator.world import World, build_world
 
 REVISIT_DISTANCE = 0.5  #: metres, camera positions of a true revisit
@@ -29,6 +29,7 @@ class TourRun:
     world: World
     tour: Tour
     revisits: np.ndarray  # (M, 2) frame, match
+    view_area: np.ndarray  # (N,) the area whose surfaces fill most of the frame
     frame_paths: tuple[str, ...]  # relative to out_dir, as in sequence.txt
 
 
@@ -66,7 +67,8 @@ def generate_tour(
 ) -> TourRun:
     """Render the tour of ``seed`` with ``frames`` frames of ``size`` (width, height) into ``out_dir``:
     ``frames/NNNNNN.<fmt>``, ``sequence.txt``, ``revisits.csv`` (frame,match), ``poses.csv``
-    (frame,x,y,heading,area,area_name,leg) and ``world.json``. Deterministic per seed (byte-identical PNGs)."""
+    (frame,x,y,heading,area,area_name,leg,view_area,view_fraction: ``area`` is where the camera is, ``view_area``
+    the area whose surfaces fill most of the image) and ``world.json``. Deterministic per seed (byte-identical PNGs)."""
     import cv2  # heavy import only when writing files
 
     fmt = fmt.lower().lstrip(".")
@@ -84,6 +86,8 @@ def generate_tour(
         if not cv2.imwrite(str(out / rel), img, params):
             raise OSError(f"could not write {out / rel}")
         paths.append(rel)
+    views = view_fractions(world, tour)
+    view_area = views.argmax(axis=1)
     revisits = ground_truth_revisits(tour, REVISIT_DISTANCE, REVISIT_HEADING_DEG, REVISIT_MIN_SEPARATION)
     (out / "sequence.txt").write_text("".join(p + "\n" for p in paths))
     with open(out / "revisits.csv", "w", newline="") as fh:
@@ -92,11 +96,11 @@ def generate_tour(
         w.writerows(revisits.tolist())
     with open(out / "poses.csv", "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["frame", "x", "y", "heading", "area", "area_name", "leg"])
+        w.writerow(["frame", "x", "y", "heading", "area", "area_name", "leg", "view_area", "view_fraction"])
         for i in range(len(tour)):
-            a = int(tour.area[i])
+            a, v = int(tour.area[i]), int(view_area[i])
             w.writerow([i, f"{tour.x[i]:.4f}", f"{tour.y[i]:.4f}", f"{tour.heading[i]:.5f}", a, world.names[a],
-                        tour.leg[i]])
+                        tour.leg[i], v, f"{views[i, v]:.3f}"])
     legs: list[dict] = []
     for i, leg in enumerate(tour.leg):
         if legs and legs[-1]["leg"] == leg:
@@ -114,6 +118,7 @@ def generate_tour(
         "effort_per_frame_m": float(tour.effort[1] - tour.effort[0]),
         "areas": [{"id": i, "name": n} for i, n in enumerate(world.names)],
         "area_changes": area_changes(tour).tolist(),
+        "view_area_changes": area_changes(view_area).tolist(),
         "legs": legs,
         "revisit_tolerance": {"distance_m": REVISIT_DISTANCE, "heading_deg": REVISIT_HEADING_DEG,
                               "min_separation_m": REVISIT_MIN_SEPARATION},
@@ -121,4 +126,5 @@ def generate_tour(
         "frames_with_revisit": int(len(np.unique(revisits[:, 0]))) if len(revisits) else 0,
     }
     (out / "world.json").write_text(json.dumps(meta, indent=2) + "\n")
-    return TourRun(out_dir=out, world=world, tour=tour, revisits=revisits, frame_paths=tuple(paths))
+    return TourRun(out_dir=out, world=world, tour=tour, revisits=revisits, view_area=view_area,
+                   frame_paths=tuple(paths))

@@ -18,6 +18,7 @@ from simulator import (
     make_tour,
     parse_size,
     render,
+    view_fractions,
 )
 from simulator.render import _cast_walls
 from simulator.writer import REVISIT_DISTANCE, REVISIT_HEADING_DEG, REVISIT_MIN_SEPARATION
@@ -156,3 +157,16 @@ def test_areas_look_alike_inside_and_differ_between():
     d = np.linalg.norm(f[test][:, None, :] - np.array([cents[k] for k in keys])[None], axis=2)
     acc = (keys[d.argmin(1)] == a[test]).mean()
     assert acc > 0.6, acc
+
+
+def test_view_area_is_what_the_camera_sees(small_run):
+    """``view_area`` (majority of the pixels) agrees with the camera's own area on most frames and changes just
+    before it at doorways and corners (the camera sees the next area first)."""
+    t = small_run.tour
+    agree = (small_run.view_area == t.area).mean()
+    assert agree > 0.85, agree
+    views = view_fractions(small_run.world, t)
+    assert np.allclose(views.sum(axis=1), 1.0)
+    pos, seen = area_changes(t), area_changes(small_run.view_area)
+    lead = [pos[k] - seen[np.argmin(np.abs(seen - pos[k]))] for k in range(len(pos))]
+    assert np.median(lead) >= 0
