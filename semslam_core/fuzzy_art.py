@@ -111,14 +111,16 @@ class FuzzyART:
         x = self._check(signatures)
         coded = self.complement_code(x)
         out = np.empty(len(coded), dtype=np.int64)
-        rho_norm = self.vigilance * self.dim  # |I| = dim under complement coding
+        # |I| = dim under complement coding; summed per input so that rounding in x + (1 - x) cannot make an
+        # input fail the vigilance test against its own copy (matters at rho = 1)
+        rho_norm = self.vigilance * coded.sum(axis=1)
         for i, i_vec in enumerate(coded):
             n = self._n
             if n:
                 w = self._w[:n]
                 match = np.minimum(w, i_vec).sum(axis=1)
                 choice = match / (self.alpha + self._wsum[:n])
-                choice[match < rho_norm] = -1.0
+                choice[match < rho_norm[i]] = -1.0
                 j = int(np.argmax(choice))
                 if choice[j] >= 0.0:
                     if self.beta == 1.0:
@@ -143,7 +145,7 @@ class FuzzyART:
         w = self._w[:n]
         match = np.minimum(coded[:, None, :], w[None, :, :]).sum(axis=2)  # (p, n)
         choice = match / (self.alpha + self._wsum[:n])[None, :]
-        choice[match < self.vigilance * self.dim] = -1.0
+        choice[match < (self.vigilance * coded.sum(axis=1))[:, None]] = -1.0
         best = np.argmax(choice, axis=1)
         ok = choice[np.arange(len(x)), best] >= 0.0
         return np.where(ok, best, -1).astype(np.int64)

@@ -106,7 +106,9 @@ class PatchMemory:
         return changed
 
     def reconstruct(self, category_grid, patch_shape) -> np.ndarray:
-        """Frame of best-fit patches laid out by ``category_grid`` (rows, cols); ``patch_shape`` = (ph, pw[, C])."""
+        """Frame of best-fit patches laid out by ``category_grid`` (rows, cols); ``patch_shape`` = (ph, pw[, C]).
+
+        Records of another size are resized; without C the channels follow the stored patches."""
         g = np.asarray(category_grid, dtype=np.int64)
         if g.ndim != 2:
             raise ValueError(f"category grid must be 2-D, got shape {g.shape}")

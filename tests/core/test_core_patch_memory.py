@@ -1,0 +1,68 @@
+import json
+
+import numpy as np
+import pytest
+
+from semslam_core.patch_memory import PatchMemory
+
+
+def _patches(values, shape=(4, 5)):
+    return np.stack([np.full(shape, v, np.uint8) for v in values])
+
+
+def test_best_fit_is_the_member_closest_to_the_running_mean():
+    mem = PatchMemory()
+    sig = np.array([[0.0], [1.0], [0.4]])
+    changed = mem.update([0, 0, 0], sig, _patches([10, 20, 30]), source="a")
+    assert changed == [0]
+    rec = mem.best(0)
+    assert rec.pixels[0, 0] == 30 and rec.signature.tolist() == [0.4]  # mean 0.4667
+    assert rec.distance == pytest.approx(abs(0.4 - 1.4 / 3))
+    # the mean moves to (1.4 + 0.9 + 0.9) / 5 = 0.64: 0.4 is now 0.24 away, 0.7 only 0.06
+    changed = mem.update([0, 0], np.array([[0.9], [0.7]]), _patches([40, 50]), source="b")
+    assert changed == [0]
+    assert mem.best(0).pixels[0, 0] == 50 and mem.best(0).source == "b"
+    assert mem.mean_signature(0).tolist() == pytest.approx([(1.4 + 1.6) / 5])
+    assert mem.update([0], np.array([[0.0]]), _patches([60]), source="c") == []  # 0.0 is farther than 0.7
+
+
+def test_only_used_categories_are_kept_but_all_update_the_means():
+    mem = PatchMemory()
+    changed = mem.update([0, 1, 1, -1], np.array([[0.1], [0.5], [0.6], [0.9]]), _patches([1, 2, 3, 4]), "x", used={1})
+    assert changed == [1] and mem.best(0) is None and mem.categories() == [1]
+    assert mem.mean_signature(0).tolist() == [0.1]
+
+
+def test_grid_shaped_patches_and_reconstruction():
+    mem = PatchMemory()
+    grid = np.array([[0, 0], [1, 1]])
+    patches = np.stack([np.stack([np.full((4, 5, 3), 10 * (r * 2 + c), np.uint8) for c in range(2)]) for r in range(2)])
+    mem.update(grid, np.array([[0.1], [0.1], [0.8], [0.8]]), patches, source=7)
+    out = mem.reconstruct(np.array([[1, 0, 5]]), (4, 5, 3))
+    assert out.shape == (4, 15, 3)
+    assert out[0, 0, 0] == 20 and out[0, 5, 0] == 0 and out[0, 10, 0] == 128  # unknown category -> grey
+    resized = mem.reconstruct(np.array([[0]]), (8, 10))  # resized; channels follow the stored patches
+    assert resized.shape == (8, 10, 3) and resized[0, 0, 0] == 0
+
+
+def test_state_round_trip_through_json():
+    mem = PatchMemory()
+    rng = np.random.default_rng(0)
+    for i in range(5):
+        cats = rng.integers(0, 4, 10)
+        mem.update(cats, rng.uniform(0, 1, (10, 3)), rng.integers(0, 256, (10, 6, 4, 3)).astype(np.uint8), f"f{i}")
+    back = PatchMemory.from_state(json.loads(json.dumps(mem.to_state())))
+    assert back.categories() == mem.categories()
+    for c in mem.categories():
+        a, b = mem.best(c), back.best(c)
+        assert np.array_equal(a.pixels, b.pixels) and np.array_equal(a.signature, b.signature)
+        assert a.distance == b.distance and a.source == b.source
+        assert np.array_equal(mem.mean_signature(c), back.mean_signature(c))
+
+
+def test_bad_shapes_raise():
+    mem = PatchMemory()
+    with pytest.raises(ValueError):
+        mem.update([0, 1], np.zeros((3, 2)), _patches([1, 2]), "x")
+    with pytest.raises(ValueError):
+        mem.update([0, 1], np.zeros((2, 2)), _patches([1, 2, 3]), "x")
