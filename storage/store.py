@@ -132,7 +132,9 @@ class MapStore:
             if self._url.get_driver_name() not in ("psycopg", "psycopg2"):
                 self._url = self._url.set(drivername="postgresql+psycopg")
             self._write_engine = create_engine(self._url, pool_pre_ping=True, pool_size=2, max_overflow=2, echo=echo)
-            self._read_engine = create_engine(self._url, pool_pre_ping=True, pool_size=5, max_overflow=10, echo=echo)
+            # reads see one snapshot per call (e.g. the ART meta row and its array rows of the same save)
+            self._read_engine = create_engine(self._url, pool_pre_ping=True, pool_size=5, max_overflow=10, echo=echo,
+                                              isolation_level="REPEATABLE READ")
         else:
             raise StorageError(f"unsupported database {self.dialect!r} in {self.url}: use sqlite:/// or "
                                "postgresql+psycopg://")
@@ -140,6 +142,7 @@ class MapStore:
         self._Read = sessionmaker(self._read_engine, expire_on_commit=False, autoflush=False)
         self._write_lock = threading.RLock()
         self._writer_thread: int | None = None
+        self._stmt_cache: dict[tuple, Any] = {}
         self._graph = None
         self._graph_lock = threading.Lock()
         self._commit_listeners: list[Callable[[int], None]] = []
@@ -239,6 +242,23 @@ class MapStore:
     def remove_commit_listener(self, fn: Callable[[int], None]) -> None:
         with contextlib.suppress(ValueError):
             self._commit_listeners.remove(fn)
+
+    def _upsert_stmt(self, model, keys: tuple[str, ...], update_cols: tuple[str, ...]):
+        key = (model, keys, update_cols)
+        stmt = self._stmt_cache.get(key)
+        if stmt is None:
+            if self.dialect == "postgresql":
+                from sqlalchemy.dialects.postgresql import insert
+            else:
+                from sqlalchemy.dialects.sqlite import insert
+            stmt = insert(model)
+            if update_cols:
+                stmt = stmt.on_conflict_do_update(index_elements=list(keys),
+                                                  set_={c: getattr(stmt.excluded, c) for c in update_cols})
+            else:
+                stmt = stmt.on_conflict_do_nothing(index_elements=list(keys))
+            self._stmt_cache[key] = stmt
+        return stmt
 
     # convenience: operator mutations as their own transactions
     def set_label(self, place_id: int, label: str | None) -> None:
@@ -518,19 +538,10 @@ class Writer:
         self._s.flush()
 
     def _upsert(self, model, values: list[dict[str, Any]], keys: list[str], update_cols: list[str] | None) -> None:
+        """INSERT ... ON CONFLICT (keys) DO UPDATE / NOTHING, as an executemany of one cached statement."""
         if not values:
             return
-        if self._store.dialect == "postgresql":
-            from sqlalchemy.dialects.postgresql import insert
-        else:
-            from sqlalchemy.dialects.sqlite import insert
-        stmt = insert(model).values(values)
-        if update_cols:
-            stmt = stmt.on_conflict_do_update(index_elements=keys,
-                                              set_={c: getattr(stmt.excluded, c) for c in update_cols})
-        else:
-            stmt = stmt.on_conflict_do_nothing(index_elements=keys)
-        self._s.execute(stmt)
+        self._s.execute(self._store._upsert_stmt(model, tuple(keys), tuple(update_cols or ())), values)
 
     def _ensure_robot(self, robot_id: str, stamp: float) -> S.Robot:
         if not isinstance(robot_id, str) or not robot_id or len(robot_id) > 128:
