@@ -70,6 +70,7 @@ REJECT_REASONS = (
     "bad_cdr",  # ROS 2 CDR that does not parse, or whose step / data length do not fit
     "bad_robot_id",  # key chunk not a valid robot id
     "too_many_robots",  # above ingest.max_robots distinct robots
+    "internal_error",  # an unexpected exception while checking a frame (a bug: logged with its traceback)
 )
 
 

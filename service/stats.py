@@ -1,0 +1,180 @@
+"""Daemon statistics: counters, per-robot rates and latency percentiles, cheap to update and to snapshot.
+
+Updated from the receive and processing threads under one short lock; ``snapshot()`` (the ``semslam/v1/stats``
+reply and the periodic info log) copies a few numbers and takes percentiles of fixed-size windows.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import Counter, deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+_WINDOW = 2048  # latency samples kept for the percentiles
+_RATE_WINDOW_S = 10.0  # per-robot rates are over the last 10 s
+
+
+class LatencyWindow:
+    """The last ``size`` latencies (ms) in a ring; p50 / p99 / max over them."""
+
+    def __init__(self, size: int = _WINDOW) -> None:
+        self._values = np.zeros(size, dtype=np.float64)
+        self._n = 0
+
+    def add(self, ms: float) -> None:
+        self._values[self._n % len(self._values)] = ms
+        self._n += 1
+
+    def summary(self) -> dict[str, float | int | None]:
+        k = min(self._n, len(self._values))
+        if k == 0:
+            return {"count": 0, "p50": None, "p99": None, "max": None}
+        v = self._values[:k]
+        p50, p99 = np.percentile(v, [50, 99])
+        return {"count": self._n, "p50": round(float(p50), 3), "p99": round(float(p99), 3),
+                "max": round(float(v.max()), 3)}
+
+
+@dataclass
+class RobotStats:
+    received: int = 0
+    processed: int = 0
+    dropped: int = 0
+    rejected: int = 0
+    last_seq: int | None = None
+    places: int = 0
+    revisits: int = 0
+    processed_times: deque = field(default_factory=deque)
+    received_times: deque = field(default_factory=deque)
+
+
+def _rate(times: deque, now: float) -> float:
+    while times and now - times[0] > _RATE_WINDOW_S:
+        times.popleft()
+    if not times:
+        return 0.0
+    span = max(now - times[0], 1.0) if len(times) > 1 else _RATE_WINDOW_S
+    return len(times) / span
+
+
+class Stats:
+    """Counters of one daemon run (plus the map's place count at start, so ``places`` is the map's total)."""
+
+    def __init__(self, daemon_id: str = "", places_at_start: int = 0) -> None:
+        self._lock = threading.Lock()
+        self.daemon_id = daemon_id
+        self.started = time.time()
+        self.received = 0
+        self.processed = 0
+        self.dropped = Counter()  # "queue_full" / "shutdown"
+        self.rejected = Counter()  # by reason
+        self.failed = 0  # processing raised (mapper error): logged, counted, the daemon goes on
+        self.places_at_start = places_at_start
+        self.new_places = 0
+        self.revisits = 0
+        self.robots: dict[str, RobotStats] = {}
+        self.processing_ms = LatencyWindow()
+        self.receive_to_event_ms = LatencyWindow()
+        self.queue_depth = 0
+
+    def _robot(self, robot_id: str) -> RobotStats:
+        r = self.robots.get(robot_id)
+        if r is None:
+            r = self.robots[robot_id] = RobotStats()
+        return r
+
+    def on_received(self, robot_id: str | None) -> None:
+        with self._lock:
+            self.received += 1
+            if robot_id is None:  # rejected before a robot was known (bad key, too many robots)
+                return
+            r = self._robot(robot_id)
+            r.received += 1
+            r.received_times.append(time.monotonic())
+            if len(r.received_times) > 100_000:
+                r.received_times.popleft()
+
+    def on_rejected(self, reason: str, robot_id: str | None = None) -> None:
+        with self._lock:
+            self.rejected[reason] += 1
+            if robot_id is not None and robot_id in self.robots:
+                self.robots[robot_id].rejected += 1
+
+    def on_dropped(self, robot_id: str, why: str, n: int = 1) -> None:
+        with self._lock:
+            self.dropped[why] += n
+            self._robot(robot_id).dropped += n
+
+    def on_failed(self) -> None:
+        with self._lock:
+            self.failed += 1
+
+    def on_processed(self, robot_id: str, seq: int, processing_ms: float, total_ms: float,
+                     new_place: bool, revisit: bool) -> None:
+        with self._lock:
+            self.processed += 1
+            r = self._robot(robot_id)
+            r.processed += 1
+            r.last_seq = seq
+            r.processed_times.append(time.monotonic())
+            if len(r.processed_times) > 100_000:
+                r.processed_times.popleft()
+            if new_place:
+                self.new_places += 1
+                r.places += 1
+            if revisit:
+                self.revisits += 1
+                r.revisits += 1
+            self.processing_ms.add(processing_ms)
+            self.receive_to_event_ms.add(total_ms)
+
+    def snapshot(self) -> dict[str, Any]:
+        now = time.monotonic()
+        with self._lock:
+            robots = {
+                rid: {
+                    "received": r.received,
+                    "processed": r.processed,
+                    "dropped": r.dropped,
+                    "rejected": r.rejected,
+                    "last_seq": r.last_seq,
+                    "new_places": r.places,
+                    "revisits": r.revisits,
+                    "rate_in_hz": round(_rate(r.received_times, now), 2),
+                    "rate_processed_hz": round(_rate(r.processed_times, now), 2),
+                }
+                for rid, r in self.robots.items()
+            }
+            return {
+                "daemon_id": self.daemon_id,
+                "uptime_s": round(time.time() - self.started, 3),
+                "received": self.received,
+                "processed": self.processed,
+                "dropped": dict(self.dropped),
+                "dropped_total": sum(self.dropped.values()),
+                "rejected": dict(self.rejected),
+                "rejected_total": sum(self.rejected.values()),
+                "failed": self.failed,
+                "queued": self.queue_depth,
+                "places": self.places_at_start + self.new_places,
+                "new_places": self.new_places,
+                "revisits": self.revisits,
+                "latency_ms": {
+                    "processing": self.processing_ms.summary(),
+                    "receive_to_event": self.receive_to_event_ms.summary(),
+                },
+                "robots": robots,
+            }
+
+    def log_line(self) -> str:
+        s = self.snapshot()
+        lat = s["latency_ms"]["processing"]
+        return (
+            f"received={s['received']} processed={s['processed']} dropped={s['dropped_total']} "
+            f"rejected={s['rejected_total']} {s['rejected'] or ''} queued={s['queued']} places={s['places']} "
+            f"revisits={s['revisits']} robots={len(s['robots'])} processing p50={lat['p50']} p99={lat['p99']} ms"
+        )
