@@ -73,12 +73,11 @@ class PlaceGraph:
         g = self._g
         if places:
             g.add_nodes_from((p.id, _node_attrs(p)) for p in places)
-        for e in edges:
-            if e.removed:
-                if g.has_edge(e.src, e.dst, key=e.id):
-                    g.remove_edge(e.src, e.dst, key=e.id)
-            else:
-                g.add_edge(e.src, e.dst, key=e.id, **_edge_attrs(e))
+        gone = [e for e in edges if e.removed]
+        g.add_edges_from((e.src, e.dst, e.id, _edge_attrs(e)) for e in edges if not e.removed)
+        for e in gone:
+            if g.has_edge(e.src, e.dst, key=e.id):
+                g.remove_edge(e.src, e.dst, key=e.id)
 
     # ------------------------------------------------------------------ queries
     def __contains__(self, place_id: object) -> bool:

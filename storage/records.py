@@ -49,7 +49,7 @@ class FrameRecord:
     id: int | None = None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class PlaceRecord:
     """A place (graph node)."""
 
@@ -65,7 +65,7 @@ class PlaceRecord:
     rev: int
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class EdgeRecord:
     """An edge between two places. One row per unordered pair and kind: repeated additions bump ``count``,
     ``updated_at`` and ``score`` (the latest)."""
@@ -84,7 +84,7 @@ class EdgeRecord:
     rev: int
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class PatchEntry:
     """Long-term memory: the best-fit patch of one category (thesis 3.1.2)."""
 
@@ -98,7 +98,7 @@ class PatchEntry:
     updated_at: float
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class RobotState:
     """Where a robot was when its last frame was committed: lets a restarted writer continue."""
 
@@ -111,7 +111,7 @@ class RobotState:
     last_session_id: int | None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class SessionRecord:
     id: int
     robot_id: str

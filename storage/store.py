@@ -474,20 +474,29 @@ class MapStore:
         """Places and edges (removed ones included) changed by transactions with ``rev < r <= upto``.
         ``upto`` defaults to the current change counter, read first: all transactions up to it are committed,
         so calling again with the returned high-water mark misses nothing. Returns (places, edges, upto)."""
-        def q(s: OrmSession):
+        def q(orm: OrmSession):
+            s = orm.connection()  # Core rows: no ORM loading overhead on a 100k-place load
             top = upto if upto is not None else int(s.scalar(select(S.ChangeCounter.value)))
-            places = list(s.scalars(select(S.Place).where(S.Place.rev > rev, S.Place.rev <= top)
-                                    .order_by(S.Place.id)))
-            if rev <= 0:
+            P = S.Place
+            rows = s.execute(select(P.id, P.first_seen, P.last_seen, P.visit_count, P.reference_frame_id, P.label,
+                                    P.note, P.created_by, P.rev).where(P.rev > rev, P.rev <= top).order_by(P.id)).all()
+            if rev <= 0:  # full load: all of place_robot in one go
                 robots: dict[int, list[str]] = {}
                 for pid, rid in s.execute(select(S.PlaceRobot.place_id, S.PlaceRobot.robot_id)):
                     robots.setdefault(pid, []).append(rid)
                 robots_t = {k: tuple(sorted(v)) for k, v in robots.items()}
             else:
-                robots_t = _robots_of(s, [p.id for p in places])
-            edges = list(s.scalars(select(S.Edge).where(S.Edge.rev > rev, S.Edge.rev <= top).order_by(S.Edge.id)))
-            return ([_place_record(p, robots_t.get(p.id, ())) for p in places], [_edge_record(e) for e in edges],
-                    top)
+                robots_t = _robots_of(s, [r[0] for r in rows])
+            places = [PlaceRecord(id=r[0], first_seen=r[1], last_seen=r[2], visit_count=r[3], reference_frame_id=r[4],
+                                  robots=robots_t.get(r[0], ()), label=r[5], note=r[6], created_by=r[7], rev=r[8])
+                      for r in rows]
+            E = S.Edge
+            erows = s.execute(select(E.id, E.src, E.dst, E.kind, E.score, E.robot_id, E.created_at, E.updated_at,
+                                     E.count, E.note, E.removed, E.rev)
+                              .where(E.rev > rev, E.rev <= top).order_by(E.id)).all()
+            edges = [EdgeRecord(id=r[0], src=r[1], dst=r[2], kind=r[3], score=r[4], robot_id=r[5], created_at=r[6],
+                                updated_at=r[7], count=r[8], note=r[9], removed=bool(r[10]), rev=r[11]) for r in erows]
+            return places, edges, top
         return self._read(q)
 
     def graph(self):
