@@ -43,12 +43,13 @@ Optional extra channels (off by default; thesis 8.3 says three texture features 
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
-from .patch_grid import PatchGrid, patch_view, to_bgr_uint8, to_grey
+from .patch_grid import PatchGrid, check_frame, patch_view, to_bgr_uint8
 
 TAMURA_K = (1, 2, 3, 4, 5)  # window sides 2^k
 COARSENESS_RANGE = (2.0, 32.0)
@@ -86,93 +87,201 @@ class SignatureConfig:
         return sum(CHANNEL_DIMS[c] for c in self.channels)
 
 
-def _patch_means(image: np.ndarray, grid: PatchGrid) -> np.ndarray:
-    """Per-patch mean of a (cropped) HxW map -> (rows*cols,)."""
+def grey_u8(frame: np.ndarray) -> np.ndarray:
+    """HxW uint8 grey levels from a grey / BGR(A) uint8 or uint16 frame (uint16 scaled by 255/65535, rounded)."""
+    frame = check_frame(frame)
+    if frame.dtype == np.uint16:
+        frame = cv2.convertScaleAbs(frame, alpha=255.0 / 65535.0)
+    if frame.ndim == 3:
+        code = cv2.COLOR_BGR2GRAY if frame.shape[2] == 3 else cv2.COLOR_BGRA2GRAY
+        frame = cv2.cvtColor(np.ascontiguousarray(frame), code)
+    return frame
+
+
+def _as_u8(grey: np.ndarray) -> np.ndarray:
+    if grey.dtype == np.uint8:
+        return grey
+    return cv2.convertScaleAbs(np.asarray(grey, dtype=np.float32))  # rounds and saturates to 0..255
+
+
+def _crop(image: np.ndarray, grid: PatchGrid) -> np.ndarray:
     ph, pw = grid.patch_shape(image.shape)
-    view = image[: ph * grid.rows, : pw * grid.cols].reshape(grid.rows, ph, grid.cols, pw)
-    return view.mean(axis=(1, 3), dtype=np.float64).reshape(-1)
+    return image[: ph * grid.rows, : pw * grid.cols]
+
+
+def _patch_means(image: np.ndarray, grid: PatchGrid) -> np.ndarray:
+    """Per-patch mean of an HxW map cropped to the grid -> (rows*cols,) float64 (block average, INTER_AREA)."""
+    img = np.ascontiguousarray(_crop(image, grid))
+    if img.dtype != np.float32:
+        img = img.astype(np.float32)
+    return cv2.resize(img, (grid.cols, grid.rows), interpolation=cv2.INTER_AREA).astype(np.float64).reshape(-1)
+
+
+class _Workspace(threading.local):
+    """Per-thread scratch buffers keyed by (name, shape, dtype): every full-frame intermediate is written into a
+    buffer kept from the previous frame (``dst=``), which avoids allocating and page-faulting ~20 MB per frame."""
+
+    def __init__(self) -> None:
+        self.buffers: dict[tuple, np.ndarray] = {}
+
+    def get(self, name: str, shape: tuple[int, ...], dtype) -> np.ndarray:
+        key = (name, tuple(shape), np.dtype(dtype).str)
+        buf = self.buffers.get(key)
+        if buf is None:
+            if len(self.buffers) > 256:  # many frame sizes in one thread: start over
+                self.buffers.clear()
+            buf = self.buffers[key] = np.empty(shape, dtype=dtype)
+        return buf
+
+
+_WS = _Workspace()
+
+
+def _coarseness_low_bits(grey: np.ndarray) -> np.ndarray:
+    """(H, W) int32 ``7 - k`` of the winning window ``2^k`` per pixel (see ``coarseness_map_k``)."""
+    g = _as_u8(grey)
+    h, w = g.shape
+    pad = 2 ** TAMURA_K[-1]
+    ws = _WS
+    padded = ws.get("pad", (h + 2 * pad, w + 2 * pad), np.uint8)
+    s = cv2.copyMakeBorder(g, pad, pad, pad, pad, cv2.BORDER_REFLECT, dst=padded)
+    code = ws.get("code", (h, w), np.float32)
+    c = ws.get("c", (h, w), np.float32)
+    side = 1
+    for k in TAMURA_K:
+        d = side
+        # k <= 4: window sums <= 256 * 255 fit uint16 exactly (half the memory traffic); k = 5 in float32
+        depth, dt = (cv2.CV_16U, np.uint16) if k <= 4 else (cv2.CV_32F, np.float32)
+        hp, wp = s.shape
+        t = cv2.add(s[:, :-d], s[:, d:], dst=ws.get(f"sc{k}", (hp, wp - d), dt), dtype=depth)
+        s = cv2.add(t[:-d, :], t[d:, :], dst=ws.get(f"sr{k}", (hp - d, wp - d), dt), dtype=depth)
+        # s[i, j] = sum of the padded frame over rows [i, i + 2^k) and columns [j, j + 2^k)
+        side = 2 * d
+        half = d
+        rows, cols = slice(pad - half, pad - half + h), slice(pad - half, pad - half + w)
+        e_h = cv2.absdiff(s[rows, pad : pad + w], s[rows, pad - side : pad - side + w], dst=ws.get("eh", (h, w), dt))
+        e_v = cv2.absdiff(s[pad : pad + h, cols], s[pad - side : pad - side + h, cols], dst=ws.get("ev", (h, w), dt))
+        e = cv2.max(e_h, e_v, dst=e_h)  # raw sums: E_k * 4^k
+        scale = float(8 * 4 ** (TAMURA_K[-1] - k))
+        if k == TAMURA_K[0]:
+            cv2.addWeighted(e, scale, e, 0.0, float(7 - k), dst=code, dtype=cv2.CV_32F)
+        else:
+            cv2.addWeighted(e, scale, e, 0.0, float(7 - k), dst=c, dtype=cv2.CV_32F)
+            cv2.max(code, c, dst=code)
+    low = ws.get("low", (h, w), np.int32)
+    np.copyto(low, code, casting="unsafe")  # exact integers
+    return cv2.bitwise_and(low, 7, dst=low)
+
+
+def coarseness_map_k(grey: np.ndarray) -> np.ndarray:
+    """Winning k of ``S_best(x, y) = 2^k`` (eq. 4.5-4.6) per pixel of a 0..255 grey image (uint8, or rounded).
+
+    Window sums ``S_k`` (eq. 4.1-4.2) are built by doubling, ``S_k = S_(k-1) + shifted copies``, from a frame
+    reflected by 32 pixels, so they are exact integers. For pixel ``(x, y)`` and ``h = 2^(k-1)``:
+    ``E_k,h = |S_k(x, y-h) - S_k(x - 2^k, y-h)| / 4^k`` (right window [x, x+2^k) against the left one) and
+    ``E_k,v`` likewise (eq. 4.3-4.4). To take the arg-max over k in one running ``max`` the value is encoded as
+    ``E_k * 4^5 * 8 + (7 - k)`` (exact in float32: < 2^22), so equal E prefer the smaller k.
+    """
+    return 7 - _coarseness_low_bits(grey)
 
 
 def coarseness_map(grey: np.ndarray) -> np.ndarray:
-    """``S_best(x, y)`` (eq. 4.5-4.6) for every pixel: 2^k of the window size with the largest E_k (eq. 4.1-4.4)."""
-    h, w = grey.shape
-    pad = 2 ** (TAMURA_K[-1] - 1)
-    padded = cv2.copyMakeBorder(grey, pad, pad, pad, pad, cv2.BORDER_REFLECT)
-    best_e = np.full((h, w), -1.0, dtype=np.float32)
-    best_s = np.empty((h, w), dtype=np.float32)
-    for k in TAMURA_K:
-        side = 2**k
-        half = side // 2
-        a = cv2.boxFilter(padded, -1, (side, side), normalize=True, borderType=cv2.BORDER_REFLECT)
-        core = a[pad - half : pad + h + half, pad - half : pad + w + half]
-        e_h = cv2.absdiff(core[half : half + h, 2 * half :], core[half : half + h, : w])
-        e_v = cv2.absdiff(core[2 * half :, half : half + w], core[:h, half : half + w])
-        e = cv2.max(e_h, e_v)
-        better = e > best_e
-        best_e = cv2.max(best_e, e)
-        best_s[better] = side
-    return best_s
+    """``S_best(x, y)`` (eq. 4.5-4.6) for every pixel, float32."""
+    return np.exp2(coarseness_map_k(grey)).astype(np.float32)
 
 
 def coarseness(grey: np.ndarray, grid: PatchGrid) -> np.ndarray:
-    """Raw Tamura coarseness ``F_crs`` per patch (eq. 4.7), in [2, 32]."""
-    return _patch_means(coarseness_map(grey), grid)
+    """Raw Tamura coarseness ``F_crs`` per patch (eq. 4.7), in [2, 32]: per-patch counts of each winning k."""
+    ph, pw = grid.patch_shape(grey.shape)
+    low = _coarseness_low_bits(_crop(grey, grid))
+    keys = _WS.get("ckeys", low.shape, np.uint16)
+    np.copyto(keys, low, casting="unsafe")
+    cv2.add(_patch_keys(grid, ph, pw), keys, dst=keys)  # patch * 32 + (7 - k)
+    n_keys = grid.n_patches * 2 * DIRECTION_BINS
+    counts = cv2.calcHist([keys], [0], None, [n_keys], [0, n_keys]).reshape(grid.n_patches, -1)[:, :8]
+    sizes = np.exp2(7.0 - np.arange(8, dtype=np.float64))  # low bits l -> S_best = 2^(7 - l)
+    return (counts.astype(np.float64) @ sizes) / (ph * pw)
 
 
 def contrast(grey: np.ndarray, grid: PatchGrid) -> np.ndarray:
-    """Raw Tamura contrast ``F_con = sigma / (mu4 / sigma^4)^0.25`` per patch (eq. 4.8-4.12), in [0, 127.5]."""
-    ph, pw = grid.patch_shape(grey.shape)
-    x = grey[: ph * grid.rows, : pw * grid.cols].reshape(grid.rows, ph, grid.cols, pw).astype(np.float64)
-    mean = x.mean(axis=(1, 3), keepdims=True)
-    d2 = x - mean
-    d2 *= d2
-    mu2 = d2.mean(axis=(1, 3)).reshape(-1)
-    d2 *= d2
-    mu4 = d2.mean(axis=(1, 3)).reshape(-1)
+    """Raw Tamura contrast ``F_con = sigma / (mu4 / sigma^4)^0.25`` per patch (eq. 4.8-4.12), in [0, 127.5].
+
+    Central moments from block averages (``cv2.resize`` INTER_AREA, float32): patch mean, then the means of
+    ``(x - mean)^2`` and of its square (relative precision ~1e-5)."""
+    src = _crop(grey, grid)
+    h, w = src.shape
+    ws = _WS
+    x = ws.get("cx", (h, w), np.float32)
+    np.copyto(x, src, casting="unsafe")
+    size = (grid.cols, grid.rows)
+    mean = cv2.resize(x, size, interpolation=cv2.INTER_AREA)
+    m_full = cv2.resize(mean, (w, h), dst=ws.get("cm", (h, w), np.float32), interpolation=cv2.INTER_NEAREST)
+    d2 = cv2.subtract(x, m_full, dst=x)
+    d2 = cv2.multiply(d2, d2, dst=d2)
+    mu2 = cv2.resize(d2, size, interpolation=cv2.INTER_AREA).astype(np.float64).reshape(-1)
+    d4 = cv2.multiply(d2, d2, dst=m_full)
+    mu4 = cv2.resize(d4, size, interpolation=cv2.INTER_AREA).astype(np.float64).reshape(-1)
     out = np.zeros_like(mu2)
-    ok = (mu2 > 1e-9) & (mu4 > 0)
+    ok = (mu2 > 1e-6) & (mu4 > 0)
     out[ok] = mu2[ok] / mu4[ok] ** 0.25
     return out
 
 
 def direction_histograms(grey: np.ndarray, grid: PatchGrid) -> np.ndarray:
-    """(rows*cols, 16) normalised edge-direction histograms H_D (eq. 4.13-4.17, thesis step 4 bin threshold)."""
+    """(rows*cols, 16) normalised edge-direction histograms H_D (eq. 4.13-4.17, thesis step 4 bin threshold).
+
+    Per pixel: Prewitt dH, dV (``cv2.filter2D``, reflected border); Tamura's bin of theta = atan(dV/dH) + pi/2 is
+    ``round(atan2(dV, dH) * 16/pi + 8) mod 16`` (``cv2.phase``); pixels with ``(|dH| + |dV|) / 2 < 12`` are moved
+    to bins 16..31 and dropped. Keys ``patch * 32 + bin`` are counted in one ``cv2.calcHist``."""
     ph, pw = grid.patch_shape(grey.shape)
-    g = np.ascontiguousarray(grey[: ph * grid.rows, : pw * grid.cols])
-    d_h = cv2.filter2D(g, -1, _PREWITT_H, borderType=cv2.BORDER_REFLECT)
-    d_v = cv2.filter2D(g, -1, _PREWITT_V, borderType=cv2.BORDER_REFLECT)
-    mag = (np.abs(d_h) + np.abs(d_v)) * 0.5
-    # theta = atan(dV/dH) + pi/2 == (atan2(dV, dH) + pi/2) mod pi; Tamura's bin k covers theta in
-    # [(2k-1) pi/2n, (2k+1) pi/2n), so bin = floor(theta * n / pi + 1/2) mod n.
-    phase = cv2.phase(d_h, d_v)  # atan2(dV, dH) in [0, 2 pi)
+    src = _crop(grey, grid)
+    h, w = src.shape
+    ws = _WS
+    f32 = (h, w), np.float32
+    g = ws.get("dg", *f32)
+    np.copyto(g, src, casting="unsafe")
+    d_h = cv2.filter2D(g, -1, _PREWITT_H, dst=ws.get("dh", *f32), borderType=cv2.BORDER_REFLECT)
+    d_v = cv2.filter2D(g, -1, _PREWITT_V, dst=ws.get("dv", *f32), borderType=cv2.BORDER_REFLECT)
+    phase = cv2.phase(d_h, d_v, angle=g)  # atan2(dV, dH) in [0, 2 pi)
     n = DIRECTION_BINS
-    bins = (phase * np.float32(n / math.pi) + np.float32(n / 2 + 0.5)).astype(np.int32) % n
-    n_patches = grid.n_patches
-    pid = _patch_ids(grid, ph, pw)
-    keys = pid * n + bins
-    keys[mag < DIRECTION_THRESHOLD] = n_patches * n
-    counts = np.bincount(keys.ravel(), minlength=n_patches * n + 1)[: n_patches * n]
-    hist = counts.reshape(n_patches, n).astype(np.float64)
+    u8 = (h, w), np.uint8
+    bins = cv2.convertScaleAbs(phase, dst=ws.get("bins", *u8), alpha=n / math.pi, beta=n / 2)
+    cv2.bitwise_and(bins, n - 1, dst=bins)
+    a_h = cv2.absdiff(d_h, 0.0, dst=d_h)
+    a_v = cv2.absdiff(d_v, 0.0, dst=d_v)
+    mag2 = cv2.add(a_h, a_v, dst=a_h)  # 2 |dG|
+    weak = cv2.compare(mag2, 2.0 * DIRECTION_THRESHOLD, cv2.CMP_LT, dst=ws.get("weak", *u8))
+    cv2.bitwise_and(weak, n, dst=weak)
+    cv2.bitwise_or(bins, weak, dst=bins)
+    keys = ws.get("dkeys", (h, w), np.uint16)
+    np.copyto(keys, bins, casting="unsafe")
+    cv2.add(_patch_keys(grid, ph, pw), keys, dst=keys)
+    n_keys = grid.n_patches * 2 * n
+    counts = cv2.calcHist([keys], [0], None, [n_keys], [0, n_keys]).reshape(grid.n_patches, 2 * n)[:, :n]
+    hist = counts.astype(np.float64)
     total = hist.sum(axis=1, keepdims=True)
     hist = np.divide(hist, total, out=np.zeros_like(hist), where=total > 0)
     hist[hist < DIRECTION_MIN_BIN] = 0.0
     return hist
 
 
-_PID_CACHE: dict[tuple[int, int, int, int], np.ndarray] = {}
+_KEY_CACHE: dict[tuple[int, int, int, int], np.ndarray] = {}
 
 
-def _patch_ids(grid: PatchGrid, ph: int, pw: int) -> np.ndarray:
+def _patch_keys(grid: PatchGrid, ph: int, pw: int) -> np.ndarray:
+    """(H, W) uint16 ``patch index * 32`` per pixel (cached per grid and patch size)."""
     key = (grid.rows, grid.cols, ph, pw)
-    pid = _PID_CACHE.get(key)
-    if pid is None:
-        r = np.repeat(np.arange(grid.rows, dtype=np.int32), ph)
-        c = np.repeat(np.arange(grid.cols, dtype=np.int32), pw)
-        pid = r[:, None] * grid.cols + c[None, :]
-        if len(_PID_CACHE) > 16:
-            _PID_CACHE.clear()
-        _PID_CACHE[key] = pid
-    return pid
+    out = _KEY_CACHE.get(key)
+    if out is None:
+        if grid.n_patches * 2 * DIRECTION_BINS > 65536:
+            raise ValueError(f"a {grid.cols}x{grid.rows} grid has too many patches for the direction histogram")
+        r = np.repeat(np.arange(grid.rows, dtype=np.int64), ph)
+        c = np.repeat(np.arange(grid.cols, dtype=np.int64), pw)
+        out = ((r[:, None] * grid.cols + c[None, :]) * 2 * DIRECTION_BINS).astype(np.uint16)
+        if len(_KEY_CACHE) > 16:
+            _KEY_CACHE.clear()
+        _KEY_CACHE[key] = out
+    return out
 
 
 _BIN_DIST2 = None
@@ -204,8 +313,9 @@ def directionality(grey: np.ndarray, grid: PatchGrid) -> np.ndarray:
 
 
 def tamura_raw(grey: np.ndarray, grid: PatchGrid) -> np.ndarray:
-    """(rows*cols, 3) raw [F_crs, F_con, F_dir] per patch."""
-    return np.stack([coarseness(grey, grid), contrast(grey, grid), directionality(grey, grid)], axis=1)
+    """(rows*cols, 3) raw [F_crs, F_con, F_dir] per patch of a 0..255 grey image."""
+    g = _as_u8(grey)
+    return np.stack([coarseness(g, grid), contrast(g, grid), directionality(g, grid)], axis=1)
 
 
 def scale_tamura(raw: np.ndarray) -> np.ndarray:
@@ -255,7 +365,7 @@ def haar_energies(grey: np.ndarray, grid: PatchGrid, levels: int = 2) -> np.ndar
 def patch_signatures(frame: np.ndarray, grid: PatchGrid, config: SignatureConfig | None = None) -> np.ndarray:
     """(rows*cols, config.dim) patch signatures in [0, 1], row-major patch order, fixed scaling ranges."""
     config = config or SignatureConfig()
-    grey = to_grey(frame)
+    grey = grey_u8(frame)
     grid.patch_shape(grey.shape)
     parts = []
     for ch in config.channels:

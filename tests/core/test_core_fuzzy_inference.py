@@ -4,6 +4,9 @@ import pytest
 from semslam_core.comparison import Differences
 from semslam_core.fuzzy_inference import MAX_SIMILARITY, MIN_SIMILARITY, SimilarityFIS, trapmf
 
+# scikit-fuzzy 0.5 calls np.maximum with three positional arguments (deprecated in numpy 2.x)
+pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
+
 THESIS = [((0, 0, 0), 8.31), ((0, 10, 0), 8.31), ((10, 10, 10), 8.31), ((95, 95, 95), 1.69), ((50, 50, 50), 5.00)]
 
 

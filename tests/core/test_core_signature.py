@@ -48,7 +48,7 @@ def test_flat_patch_contrast_zero_and_no_direction():
 def test_contrast_bounds_and_known_values():
     # half 0 / half 255 inside every patch: sigma = 127.5, kurtosis 1 -> the maximum 127.5
     img = np.tile(((np.arange(80) // 40) * 255).astype(np.uint8), (480, 8))
-    assert np.allclose(contrast(to_grey(img), G), 127.5)
+    assert np.allclose(contrast(to_grey(img), G), 127.5, rtol=1e-4)
     # uniform noise: sigma^2 / mu4^0.25 = sigma / 1.8^0.25 for a uniform distribution
     c = contrast(to_grey(noise()), G)
     sigma = 256 / np.sqrt(12)
