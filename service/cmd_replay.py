@@ -1,0 +1,114 @@
+"""`semslam replay`: publish a folder / sequence.txt / glob / video as a robot would (robot side of the daemon)."""
+
+from __future__ import annotations
+
+import argparse
+
+HELP = "publish a frame sequence (folder, sequence.txt, glob, video) as a robot, over Zenoh"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("src", help="directory, sequence.txt, glob pattern or video file")
+    parser.add_argument("--robot", required=True, help="robot id (one Zenoh key chunk)")
+    parser.add_argument("--fps", type=float, default=10.0, help="frames per second (default 10; 0: no pacing)")
+    parser.add_argument("--loop", action="store_true", help="start over at the end (until interrupted)")
+    parser.add_argument("--connect", action="append", metavar="ENDPOINT",
+                        help="daemon endpoint (default: zenoh.connect, else tcp/127.0.0.1:7447)")
+    parser.add_argument("-c", "--config", help="TOML settings file (its [zenoh] section)")
+    parser.add_argument("--format", choices=("jpeg", "png", "raw"), default="jpeg", help="payload (default jpeg)")
+    parser.add_argument("--quality", type=int, default=90, help="JPEG quality (default 90)")
+    parser.add_argument("--limit", type=int, default=None, help="publish at most N frames")
+    parser.add_argument("--start-seq", type=int, default=0, help="sequence number of the first frame (default 0)")
+    parser.add_argument("--wait", type=float, default=10.0,
+                        help="seconds to wait for a daemon subscribed to the frames (default 10)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def encode_frame(image, fmt: str, quality: int = 90) -> tuple[bytes, str, int, int, int]:
+    """(payload, encoding, width, height, pixel format) of one BGR / grey uint8 frame."""
+    import cv2
+
+    from service.frame_decoding import ENCODING_JPEG, ENCODING_PNG, ENCODING_RAW, PixelFormat
+
+    h, w = image.shape[:2]
+    if fmt == "raw":
+        pf = PixelFormat.MONO8 if image.ndim == 2 else PixelFormat.BGR8
+        return image.tobytes(), ENCODING_RAW, w, h, pf
+    if fmt == "png":
+        ok, buf = cv2.imencode(".png", image)
+        enc = ENCODING_PNG
+    else:
+        ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])
+        enc = ENCODING_JPEG
+    if not ok:
+        raise ValueError(f"cannot encode a {w}x{h} frame as {fmt}")
+    return buf.tobytes(), enc, 0, 0, PixelFormat.NONE
+
+
+def run(args: argparse.Namespace) -> int:
+    import itertools
+    import logging
+    import sys
+    import time
+
+    import zenoh
+    from tqdm import tqdm
+
+    from service.config import ROBOT_ID_PATTERN, load_settings
+    from service.frame_decoding import pack_attachment
+    from service.frame_source import FrameSourceError, open_frame_source
+    from service.zenoh_session import client_settings, frames_key, open_session
+
+    log = logging.getLogger("semslam.replay")
+    if not ROBOT_ID_PATTERN.fullmatch(args.robot):
+        print(f"semslam replay: --robot {args.robot!r} must match {ROBOT_ID_PATTERN.pattern}", file=sys.stderr)
+        return 2
+    try:
+        settings = load_settings(args.config)
+        source = open_frame_source(args.src)
+    except (ValueError, FrameSourceError) as exc:
+        print(f"semslam replay: {exc}", file=sys.stderr)
+        return 2
+    connect = args.connect or settings.zenoh.connect or ["tcp/127.0.0.1:7447"]
+    encodings = {"jpeg": zenoh.Encoding.IMAGE_JPEG, "png": zenoh.Encoding.IMAGE_PNG,
+                 "raw": zenoh.Encoding.APPLICATION_OCTET_STREAM}
+    period = 1.0 / args.fps if args.fps > 0 else 0.0
+    sent = 0
+    with open_session(client_settings(connect, settings.zenoh)) as session:
+        pub = session.declare_publisher(frames_key(args.robot), encoding=encodings[args.format],
+                                        congestion_control=zenoh.CongestionControl.BLOCK)
+        deadline = time.monotonic() + args.wait
+        while not pub.matching_status.matching and time.monotonic() < deadline:
+            time.sleep(0.05)
+        if not pub.matching_status.matching:
+            log.warning("no subscriber for %s after %.0f s: publishing anyway", frames_key(args.robot), args.wait)
+        total = None if args.loop else (min(len(source), args.limit) if args.limit else len(source))
+        bar = tqdm(total=total, unit="frame", disable=args.no_progress, desc=f"{args.robot}")
+        passes = itertools.count() if args.loop else range(1)
+        seq = args.start_seq
+        next_t = time.monotonic()
+        try:
+            for _ in passes:
+                for _i, _name, image in source:
+                    if args.limit is not None and sent >= args.limit:
+                        break
+                    payload, _enc, w, h, pf = encode_frame(image, args.format, args.quality)
+                    if period:
+                        delay = next_t - time.monotonic()
+                        if delay > 0:
+                            time.sleep(delay)
+                        next_t = max(next_t + period, time.monotonic() - period)
+                    pub.put(payload, attachment=pack_attachment(seq, time.time(), w, h, pf))
+                    seq += 1
+                    sent += 1
+                    bar.update(1)
+                if args.limit is not None and sent >= args.limit:
+                    break
+        except KeyboardInterrupt:
+            log.info("interrupted")
+        finally:
+            bar.close()
+            time.sleep(0.5)  # let the last frames leave before the session closes
+            pub.undeclare()
+    print(f"published {sent} frame(s) to {frames_key(args.robot)}")
+    return 0

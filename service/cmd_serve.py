@@ -1,0 +1,70 @@
+"""`semslam serve`: the long-running mapping daemon (see service/daemon.py and docs/readme/30-service.md)."""
+
+from __future__ import annotations
+
+import argparse
+
+HELP = "run the mapping daemon: robots' frames in over Zenoh, the map out over Zenoh and HTTP"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("-c", "--config", help="TOML settings file (SEMSLAM_* environment variables override it)")
+    parser.add_argument("--database", help="database URL (storage.database_url), e.g. sqlite:///map.db")
+    parser.add_argument("--listen", action="append", metavar="ENDPOINT",
+                        help="Zenoh endpoint to listen on, repeatable (zenoh.listen; default tcp/127.0.0.1:7447)")
+    parser.add_argument("--connect", action="append", metavar="ENDPOINT", help="Zenoh endpoint to connect to")
+    parser.add_argument("--mode", choices=("peer", "client", "router"), help="Zenoh mode (zenoh.mode)")
+    parser.add_argument("--http-port", type=int, help="HTTP API / viewer port (http.port; 0 picks a free one)")
+    parser.add_argument("--no-http", action="store_true", help="no HTTP API")
+    parser.add_argument("--daemon-id", help="liveliness token id (daemon.daemon_id)")
+
+
+def _overrides(args: argparse.Namespace) -> dict:
+    o: dict = {}
+    if args.database:
+        o.setdefault("storage", {})["database_url"] = args.database
+    for field in ("listen", "connect", "mode"):
+        if getattr(args, field):
+            o.setdefault("zenoh", {})[field] = getattr(args, field)
+    if args.http_port is not None:
+        o.setdefault("http", {})["port"] = args.http_port
+    if args.no_http:
+        o.setdefault("http", {})["enabled"] = False
+    if args.daemon_id:
+        o.setdefault("daemon", {})["daemon_id"] = args.daemon_id
+    return o
+
+
+def run(args: argparse.Namespace) -> int:
+    import logging
+    import signal
+    import sys
+
+    from service.config import load_settings
+    from service.daemon import Daemon
+
+    log = logging.getLogger("semslam.daemon")
+    try:
+        settings = load_settings(args.config, **_overrides(args))
+    except ValueError as exc:
+        print(f"semslam serve: {exc}", file=sys.stderr)
+        return 2
+    daemon = Daemon(settings)
+
+    def on_signal(signum, _frame) -> None:
+        if daemon.stopping:
+            log.warning("signal %d again while stopping: still finishing the frame in hand", signum)
+        daemon.request_stop()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    try:
+        daemon.start()
+    except Exception as exc:
+        log.error("cannot start: %s", exc, exc_info=log.isEnabledFor(logging.DEBUG))
+        try:
+            daemon.shutdown()
+        except Exception as exc2:  # partial start: best effort
+            log.debug("shutdown after failed start: %r", exc2)
+        return 1
+    return daemon.run()
