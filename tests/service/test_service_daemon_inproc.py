@@ -65,3 +65,49 @@ def test_daemon_events_stats_liveliness_and_shutdown():
         d.request_stop()
         assert d.run() == 0
         assert time.monotonic() - t0 < 5
+
+
+def test_ros2_topics_rmw_zenoh_and_bridge():
+    from service import ros2_cdr
+    from tests.service._ros2_msgs import CompressedImage, Header, Image, Time
+
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    ros2 = [
+        {"topic": "/robot1/camera/image_raw"},  # rmw_zenoh, Image, robot id from the topic
+        {"topic": "/camera/image_raw/compressed", "message": "compressed", "transport": "bridge",
+         "bridge_namespace": "bot2"},
+    ]
+    settings = load_settings(zenoh={"listen": [ep]}, http={"enabled": False},
+                             daemon={"stats_log_interval_s": 0},
+                             ingest={"queue_size": 100, "ros2": ros2, "native_frames": False})
+    settings.ingest.ros2[1].robot_id = "bot2"
+    proc = FakeProcessor()
+    d = Daemon(settings, processor=proc, store=FakeStore()).start()
+    img = np.random.default_rng(3).integers(0, 255, (48, 64, 3), dtype=np.uint8)
+    try:
+        with open_session(client_settings(ep)) as robot:
+            rmw_key = "0/robot1/camera/image_raw/sensor_msgs::msg::dds_::Image_/RIHS01_abc"
+            for key in (rmw_key, "bot2/camera/image_raw/compressed"):
+                probe = robot.declare_publisher(key)
+                deadline = time.monotonic() + 5
+                while not probe.matching_status.matching and time.monotonic() < deadline:
+                    time.sleep(0.01)
+                probe.undeclare()
+            for seq in range(3):
+                msg = Image(Header(Time(10 + seq, 0), "cam"), 48, 64, "rgb8", 0, 64 * 3, img[:, :, ::-1].tobytes())
+                robot.put(rmw_key, msg.serialize(), attachment=ros2_cdr.build_rmw_attachment(100 + seq, 0))
+            robot.put(rmw_key, b"\x00\x01\x00\x00\x01", attachment=ros2_cdr.build_rmw_attachment(7, 0))  # broken CDR
+            jpeg = cv2.imencode(".jpg", img)[1].tobytes()
+            for seq in range(2):
+                robot.put("bot2/camera/image_raw/compressed",
+                          CompressedImage(Header(Time(20 + seq, 0), "cam"), "jpeg", jpeg).serialize())
+            deadline = time.monotonic() + 10
+            while len(proc.calls) < 5 and time.monotonic() < deadline:
+                time.sleep(0.01)
+    finally:
+        d.request_stop()
+        d.run()
+    calls = sorted(proc.calls)
+    assert calls == [("bot2", 0, (48, 64, 3)), ("bot2", 1, (48, 64, 3)),
+                     ("robot1", 100, (48, 64, 3)), ("robot1", 101, (48, 64, 3)), ("robot1", 102, (48, 64, 3))]
+    assert d.stats.snapshot()["rejected"] == {"bad_cdr": 1}
