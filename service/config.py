@@ -11,7 +11,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
 
 #: A robot id (or daemon id) is one Zenoh key chunk: no ``/``, no wildcards, never starting with ``@``.
@@ -162,6 +162,11 @@ class HttpSettings(_Section):
     enabled: bool = True
     host: str = "127.0.0.1"
     port: int = Field(8080, ge=0, le=65535)
+    api_token: SecretStr | None = Field(
+        None, description="bearer token for mutations (label, note, operator links); unset: mutations refused"
+    )
+    max_lookup_image_bytes: int = Field(8 * 1024 * 1024, ge=1024, description="largest loop-closure lookup image")
+    max_lookup_image_pixels: int = Field(4096 * 4096, ge=64, description="largest lookup image (width x height)")
 
 
 class Settings(BaseSettings):

@@ -1,0 +1,252 @@
+"""The map query API over HTTP for operators: FastAPI routes under ``/api/v1``, OpenAPI at ``/docs``, the web
+viewer at ``/`` (static files in ``api/static``, no CDN). Every error is an ``api.models.ErrorBody`` JSON body
+with the matching status (parameter problems are 400, not FastAPI's 422, and say which parameter was wrong).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from pathlib import Path
+from typing import Annotated, Any
+
+from fastapi import Depends, FastAPI, Query, Request
+from fastapi import Path as PathParam
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import FileResponse, JSONResponse, Response
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from fastapi.staticfiles import StaticFiles
+from starlette.concurrency import run_in_threadpool
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from .models import (
+    API_VERSION,
+    ApiInfo,
+    ErrorBody,
+    GraphQuery,
+    LabelUpdate,
+    Link,
+    LinkCreate,
+    LookupQuery,
+    LookupResult,
+    NodeLinkGraph,
+    NoteUpdate,
+    PathQuery,
+    PathResult,
+    PlaceDetail,
+    PlaceList,
+    PlacesQuery,
+)
+from .query import ApiError, MapQueries, PayloadTooLarge, validation_message
+
+log = logging.getLogger(__name__)
+
+STATIC = Path(__file__).resolve().parent / "static"
+PREFIX = f"/api/{API_VERSION}"
+_ERRORS: dict[int | str, dict[str, Any]] = {
+    s: {"model": ErrorBody} for s in (400, 401, 403, 404, 413, 415, 503)
+}
+_PNG = {200: {"content": {"image/png": {}}, "description": "PNG image"}}
+_bearer = HTTPBearer(auto_error=False, description="the api token of the configuration (http.api_token)")
+
+
+def _token(request: Request,
+           creds: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]) -> str | None:
+    """Mutations: checked before the body is validated, so a missing token is 401/403 whatever the body."""
+    value = creds.credentials if creds is not None else None
+    request.app.state.queries.authorize(value)
+    return value
+
+
+Token = Annotated[str | None, Depends(_token)]
+PlaceId = Annotated[int, PathParam(ge=1, description="place id")]
+LinkId = Annotated[int, PathParam(ge=1, description="operator link (edge) id")]
+
+
+def _error(status: int, code: str, message: str) -> JSONResponse:
+    return JSONResponse(ErrorBody(status=status, error=code, message=message).model_dump(), status_code=status)
+
+
+_HTTP_CODES = {404: "not_found", 405: "method_not_allowed", 400: "bad_request", 401: "unauthorized",
+               403: "forbidden", 413: "payload_too_large", 415: "unsupported_media_type"}
+
+
+def create_app(queries: MapQueries, settings: Any = None) -> FastAPI:
+    """The FastAPI application serving ``queries`` (``settings`` is accepted for symmetry with ``HttpServer``;
+    limits and the token are the query layer's)."""
+    app = FastAPI(title="semslam map API", version=API_VERSION, docs_url="/docs", redoc_url=None,
+                  description="Places, place graph, paths, loop-closure lookup and operator edits of a semslam map. "
+                              "The same queries are served over Zenoh under semslam/v1/map/**.")
+    app.state.queries = queries
+
+    @app.exception_handler(ApiError)
+    async def _api_error(_request: Request, exc: ApiError) -> JSONResponse:
+        queries.count(f"http_{exc.status}")
+        return JSONResponse(exc.body().model_dump(), status_code=exc.status)
+
+    @app.exception_handler(RequestValidationError)
+    async def _validation(_request: Request, exc: RequestValidationError) -> JSONResponse:
+        queries.count("http_400")
+        return _error(400, "bad_request", validation_message(exc))
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http(_request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        message = exc.detail if isinstance(exc.detail, str) else str(exc.detail)
+        if exc.status_code == 404 and message == "Not Found":
+            message = f"no such route: {_request.method} {_request.url.path} (see /docs)"
+        return _error(exc.status_code, _HTTP_CODES.get(exc.status_code, "error"), message)
+
+    @app.exception_handler(Exception)
+    async def _internal(_request: Request, exc: Exception) -> JSONResponse:  # pragma: no cover - bugs only
+        log.exception("HTTP request failed")
+        return _error(500, "internal_error", f"internal error: {type(exc).__name__}: {exc}")
+
+    # ------------------------------------------------------------------ reads
+    @app.get(f"{PREFIX}/info", response_model=ApiInfo, tags=["map"])
+    def info() -> ApiInfo:
+        return queries.info()
+
+    @app.get(f"{PREFIX}/places", response_model=PlaceList, responses=_ERRORS, tags=["places"])
+    def list_places(q: Annotated[PlacesQuery, Query()]) -> PlaceList:
+        return queries.list_places(q)
+
+    @app.get(f"{PREFIX}/places/{{place_id}}", response_model=PlaceDetail, responses=_ERRORS, tags=["places"])
+    def place(place_id: PlaceId) -> PlaceDetail:
+        return queries.place(place_id)
+
+    @app.get(f"{PREFIX}/places/{{place_id}}/thumbnail.png", response_class=Response,
+             responses={**_ERRORS, **_PNG}, tags=["places"])
+    def thumbnail(place_id: PlaceId) -> Response:
+        return Response(queries.thumbnail_png(place_id), media_type="image/png",
+                        headers={"Cache-Control": "max-age=60"})
+
+    @app.get(f"{PREFIX}/places/{{place_id}}/reconstruction.png", response_class=Response,
+             responses={**_ERRORS, **_PNG}, tags=["places"])
+    def reconstruction(place_id: PlaceId) -> Response:
+        """The reference frame rebuilt from long-term (patch) memory: how the model sees it (thesis 5.2)."""
+        return Response(queries.reconstruction_png(place_id), media_type="image/png")
+
+    @app.get(f"{PREFIX}/graph", response_model=NodeLinkGraph, response_model_exclude_none=True,
+             responses=_ERRORS, tags=["graph"])
+    def graph(q: Annotated[GraphQuery, Query()]) -> NodeLinkGraph:
+        return queries.graph(q)
+
+    @app.get(f"{PREFIX}/graph.json", response_class=Response, responses=_ERRORS, tags=["graph"])
+    def graph_download(q: Annotated[GraphQuery, Query()]) -> Response:
+        """Node-link JSON as a file download (networkx ``node_link_graph(data, edges="edges")`` reads it)."""
+        body = queries.graph(q).model_dump_json(exclude_none=True)
+        return Response(body, media_type="application/json",
+                        headers={"Content-Disposition": 'attachment; filename="semslam-map.json"'})
+
+    @app.get(f"{PREFIX}/graph.graphml", response_class=Response, responses=_ERRORS, tags=["graph"])
+    def graphml(q: Annotated[GraphQuery, Query()]) -> Response:
+        """GraphML as a file download (``networkx.read_graphml`` reads it)."""
+        return Response(queries.graphml(q), media_type="application/graphml+xml",
+                        headers={"Content-Disposition": 'attachment; filename="semslam-map.graphml"'})
+
+    @app.get(f"{PREFIX}/path", response_model=PathResult, responses=_ERRORS, tags=["graph"])
+    def path(q: Annotated[PathQuery, Query()]) -> PathResult:
+        return queries.path(q)
+
+    # ------------------------------------------------------------------ lookup
+    @app.get(f"{PREFIX}/lookup", response_model=LookupResult, responses=_ERRORS, tags=["lookup"])
+    def lookup_frame(q: Annotated[LookupQuery, Query()]) -> LookupResult:
+        """Loop-closure lookup of a stored frame (``frame_id``)."""
+        return queries.lookup(q)
+
+    @app.post(f"{PREFIX}/lookup", response_model=LookupResult, responses=_ERRORS, tags=["lookup"],
+              openapi_extra={"requestBody": {"required": True, "content": {
+                  "image/jpeg": {"schema": {"type": "string", "format": "binary"}},
+                  "image/png": {"schema": {"type": "string", "format": "binary"}}}}})
+    async def lookup_image(request: Request, q: Annotated[LookupQuery, Query()]) -> LookupResult:
+        """Loop-closure lookup of an image: the raw JPEG / PNG bytes as the body. Read-only."""
+        limit = queries.max_image_bytes
+        declared = request.headers.get("content-length")
+        if declared and declared.isdigit() and int(declared) > limit:
+            raise PayloadTooLarge(f"the lookup image is {int(declared)} bytes; the limit is {limit} bytes")
+        chunks, n = [], 0
+        async for chunk in request.stream():
+            n += len(chunk)
+            if n > limit:
+                raise PayloadTooLarge(f"the lookup image is over {limit} bytes; the limit is {limit} bytes")
+            chunks.append(chunk)
+        return await run_in_threadpool(queries.lookup, q, b"".join(chunks))
+
+    # ------------------------------------------------------------------ mutations
+    @app.put(f"{PREFIX}/places/{{place_id}}/label", response_model=PlaceDetail, responses=_ERRORS,
+             tags=["operator"])
+    def set_label(place_id: PlaceId, update: LabelUpdate, tok: Token) -> PlaceDetail:
+        return queries.set_label(place_id, update, tok)
+
+    @app.put(f"{PREFIX}/places/{{place_id}}/note", response_model=PlaceDetail, responses=_ERRORS,
+             tags=["operator"])
+    def set_note(place_id: PlaceId, update: NoteUpdate, tok: Token) -> PlaceDetail:
+        return queries.set_note(place_id, update, tok)
+
+    @app.post(f"{PREFIX}/links", response_model=Link, status_code=201, responses=_ERRORS, tags=["operator"])
+    def add_link(link: LinkCreate, tok: Token) -> Link:
+        return queries.add_link(link, tok)
+
+    @app.delete(f"{PREFIX}/links/{{link_id}}", response_model=Link, responses=_ERRORS, tags=["operator"])
+    def remove_link(link_id: LinkId, tok: Token) -> Link:
+        return queries.remove_link(link_id, tok)
+
+    # ------------------------------------------------------------------ viewer
+    @app.get("/", include_in_schema=False)
+    def index() -> FileResponse:
+        return FileResponse(STATIC / "index.html", media_type="text/html")
+
+    app.mount("/static", StaticFiles(directory=STATIC), name="static")
+    return app
+
+
+class HttpServer:
+    """uvicorn serving ``create_app(queries, settings)`` in a background thread. ``settings``: ``HttpSettings``
+    or the whole ``Settings`` (``host`` default 127.0.0.1, ``port``; 0 picks a free port, see ``.port``)."""
+
+    def __init__(self, queries: MapQueries, settings: Any = None) -> None:
+        import uvicorn
+
+        section = getattr(settings, "http", settings)
+        self.host = str(getattr(section, "host", None) or "127.0.0.1")
+        self.port = int(getattr(section, "port", 8080) if section is not None else 8080)
+        self.app = create_app(queries, settings)
+        config = uvicorn.Config(self.app, host=self.host, port=self.port, log_level="warning", access_log=False,
+                                lifespan="off", timeout_graceful_shutdown=2)
+        self._server = uvicorn.Server(config)
+        self._thread: threading.Thread | None = None
+
+    @property
+    def url(self) -> str:
+        return f"http://{self.host}:{self.port}"
+
+    def start(self, timeout: float = 10.0) -> HttpServer:
+        if self._thread is not None:
+            return self
+        self._thread = threading.Thread(target=self._server.run, name="http-api", daemon=True)
+        self._thread.start()
+        deadline = time.monotonic() + timeout
+        while not self._server.started:
+            if not self._thread.is_alive():
+                raise RuntimeError(f"the HTTP server did not start on {self.host}:{self.port} (port in use?)")
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"the HTTP server did not start within {timeout} s")
+            time.sleep(0.02)
+        if self.port == 0:
+            self.port = self._server.servers[0].sockets[0].getsockname()[1]
+        log.info("map HTTP API and viewer on %s", self.url)
+        return self
+
+    def stop(self, timeout: float = 5.0) -> None:
+        if self._thread is None:
+            return
+        self._server.should_exit = True
+        self._thread.join(timeout)
+        self._thread = None
+
+    def __enter__(self) -> HttpServer:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()

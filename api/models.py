@@ -1,0 +1,231 @@
+"""Wire models of the map query API, version 1 (pydantic v2). The same models go over Zenoh and HTTP.
+
+Output models describe what a query returns; ``*Query`` models are the accepted parameters (selector parameters
+over Zenoh, query string over HTTP); ``*Update`` / ``LinkCreate`` are mutation bodies. All input models forbid
+unknown fields, so a misspelt parameter is an error instead of being silently ignored.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+API_VERSION = "v1"
+
+EdgeKind = Literal["traversal", "revisit", "operator"]
+EDGE_KINDS: tuple[str, ...] = ("traversal", "revisit", "operator")
+
+
+class _In(BaseModel):
+    model_config = ConfigDict(extra="forbid", str_strip_whitespace=True)
+
+
+class _Out(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+# ----------------------------------------------------------------------------------------------- errors
+class ErrorBody(_Out):
+    """Every error, on both transports: HTTP status + this body; Zenoh ``reply_err`` with this body."""
+
+    api_version: str = API_VERSION
+    status: int = Field(description="HTTP status code of the error (also given over Zenoh)")
+    error: str = Field(description="machine-readable code, e.g. not_found, bad_request, unauthorized")
+    message: str = Field(description="what was wrong, for a human")
+
+
+# ----------------------------------------------------------------------------------------------- places
+class PlaceSummary(_Out):
+    id: int
+    robots: list[str] = Field(description="robots that have been in this place")
+    label: str | None = None
+    note: str | None = None
+    visits: int = Field(description="how many times a robot entered the place (1 + revisits)")
+    first_seen: float = Field(description="unix time (s) of the first frame in this place")
+    last_seen: float = Field(description="unix time (s) of the last frame in this place")
+    reference_frame_id: int | None = Field(None, description="the place's reference frame (thesis 4.1.1)")
+
+
+class PlaceList(_Out):
+    api_version: str = API_VERSION
+    total: int = Field(description="places matching the filters (before limit/offset)")
+    offset: int
+    limit: int
+    places: list[PlaceSummary]
+
+
+class Neighbour(_Out):
+    place_id: int
+    edge_id: int
+    kind: EdgeKind
+    score: float | None = None
+    count: int = 1
+    note: str | None = None
+
+
+class FrameRef(_Out):
+    id: int
+    robot_id: str
+    seq: int
+    stamp: float
+    kind: str
+    similarity: float | None = None
+    source: str | None = None
+
+
+class PlaceDetail(PlaceSummary):
+    api_version: str = API_VERSION
+    neighbours: list[Neighbour]
+    frames: int = Field(description="stored frames of the place")
+    recent_frames: list[FrameRef] = Field(description="newest stored frames, at most 10")
+    has_thumbnail: bool
+
+
+# ----------------------------------------------------------------------------------------------- graph
+class GraphNode(BaseModel):
+    """A node of node-link JSON (``networkx.node_link_data``); ``x`` / ``y`` in [0, 1] when a layout was asked."""
+
+    model_config = ConfigDict(extra="allow")
+    id: int
+    label: str | None = None
+    visit_count: int = 1
+    reference_frame_id: int | None = None
+    robots: list[str] = Field(default_factory=list)
+    first_seen: float | None = None
+    last_seen: float | None = None
+    x: float | None = None
+    y: float | None = None
+
+
+class GraphLink(BaseModel):
+    model_config = ConfigDict(extra="allow")
+    source: int
+    target: int
+    key: int = Field(description="the edge id (also in `id`)")
+    kind: EdgeKind
+    score: float | None = None
+    count: int = 1
+
+
+class NodeLinkGraph(_Out):
+    """``networkx.node_link_data(g, edges="edges")`` of the place graph (``nx.node_link_graph(d, edges="edges")``
+    reads it back); ``graph`` holds the api version, the filters used and the counts."""
+
+    directed: bool = False
+    multigraph: bool = True
+    graph: dict[str, Any]
+    nodes: list[GraphNode]
+    edges: list[GraphLink]
+
+
+class PathStep(_Out):
+    source: int
+    target: int
+    edge_id: int
+    kind: EdgeKind
+
+
+class PathResult(_Out):
+    api_version: str = API_VERSION
+    source: int
+    target: int
+    found: bool
+    hops: int | None = Field(None, description="edges on the path; None when the places are not joined")
+    places: list[int]
+    steps: list[PathStep]
+    kinds: list[EdgeKind]
+
+
+# ----------------------------------------------------------------------------------------------- lookup
+class LookupCandidate(_Out):
+    place_id: int
+    frame_id: int
+    score: float
+    verified: bool = Field(description="whether geometric / semantic verification of the match passed")
+    label: str | None = None
+
+
+class LookupResult(_Out):
+    api_version: str = API_VERSION
+    query: dict[str, Any] = Field(description='what was looked up: {"frame_id": ...} or {"width", "height", "bytes"}')
+    candidates: list[LookupCandidate] = Field(description="best first")
+    elapsed_ms: float
+
+
+# ----------------------------------------------------------------------------------------------- mutations
+class LabelUpdate(_In):
+    label: str | None = Field(description="new label; null or empty clears it", max_length=200)
+
+
+class NoteUpdate(_In):
+    note: str | None = Field(description="new note; null or empty clears it", max_length=4000)
+
+
+class LinkCreate(_In):
+    source: int = Field(ge=1)
+    target: int = Field(ge=1)
+    note: str | None = Field(None, max_length=4000)
+
+    @model_validator(mode="after")
+    def _distinct(self) -> LinkCreate:
+        if self.source == self.target:
+            raise ValueError("source and target must be different places")
+        return self
+
+
+class Link(_Out):
+    api_version: str = API_VERSION
+    id: int
+    source: int
+    target: int
+    kind: EdgeKind
+    note: str | None = None
+    removed: bool = False
+
+
+class ApiInfo(_Out):
+    api_version: str = API_VERSION
+    places: int
+    frames: int
+    edges: int
+    robots: int
+    mutations_enabled: bool = Field(description="whether an api token is configured")
+    lookup_available: bool
+    max_lookup_image_bytes: int
+
+
+# ----------------------------------------------------------------------------------------------- parameters
+class PlacesQuery(_In):
+    robot: str | None = Field(None, description="only places this robot has been in")
+    label: str | None = Field(None, description="only places with exactly this label")
+    since: float | None = Field(None, description="seen at or after this unix time (s)")
+    until: float | None = Field(None, description="seen at or before this unix time (s)")
+    limit: int = Field(100, ge=1, le=10000)
+    offset: int = Field(0, ge=0)
+    newest_first: bool = Field(False, description="order by last_seen, newest first (default: by id)")
+
+
+class GraphQuery(_In):
+    robot: str | None = Field(None, description="only places this robot has been in")
+    since: float | None = None
+    until: float | None = None
+    around: int | None = Field(None, description="only places within `hops` edges of this place")
+    hops: int = Field(2, ge=0, le=100, description="radius for `around`")
+    kinds: str | None = Field(None, description="comma-separated edge kinds to keep (default: all)")
+    layout: bool = Field(False, description="add x/y in [0, 1] to each node (networkx layout, server side)")
+
+
+class PathQuery(_In):
+    source: int
+    target: int
+    kinds: str | None = Field(None, description="comma-separated edge kinds to walk (default: traversal,revisit)")
+
+
+class LookupQuery(_In):
+    frame_id: int | None = Field(None, description="a stored frame to look up instead of an image body")
+    k: int = Field(5, ge=1, le=100, description="how many candidate places")
+
+
+class ExportQuery(_In):
+    format: Literal["graphml", "node-link"] = "node-link"

@@ -1,0 +1,548 @@
+"""The query layer of the map API: one implementation, called by both transports (Zenoh and HTTP).
+
+``MapQueries`` reads the map through ``storage.MapStore`` (and its networkx ``PlaceGraph`` view), asks the mapper
+for loop-closure lookups (read-only), returns pydantic models from ``api.models`` and raises ``ApiError``
+subclasses, which the transports turn into an HTTP status or a Zenoh ``reply_err``, both with an ``ErrorBody``.
+"""
+
+from __future__ import annotations
+
+import logging
+import secrets
+import struct
+import threading
+import time
+from collections.abc import Mapping
+from typing import Any, TypeVar
+
+import cv2
+import networkx as nx
+import numpy as np
+from pydantic import BaseModel, ValidationError
+
+from storage import NotFoundError as StoreNotFound
+from storage import StorageError
+
+from .models import (
+    EDGE_KINDS,
+    ApiInfo,
+    ErrorBody,
+    FrameRef,
+    GraphQuery,
+    LabelUpdate,
+    Link,
+    LinkCreate,
+    LookupCandidate,
+    LookupQuery,
+    LookupResult,
+    Neighbour,
+    NodeLinkGraph,
+    NoteUpdate,
+    PathQuery,
+    PathResult,
+    PathStep,
+    PlaceDetail,
+    PlaceList,
+    PlacesQuery,
+    PlaceSummary,
+)
+
+log = logging.getLogger(__name__)
+
+DEFAULT_MAX_IMAGE_BYTES = 8 * 1024 * 1024
+DEFAULT_MAX_IMAGE_PIXELS = 4096 * 4096
+DEFAULT_PATH_KINDS = ("traversal", "revisit")
+LAYOUT_MAX_ITERATIONS = 50
+M = TypeVar("M", bound=BaseModel)
+
+
+# ----------------------------------------------------------------------------------------------- errors
+class ApiError(Exception):
+    """An error with an HTTP status and a machine-readable code; ``body()`` is what goes on the wire."""
+
+    status = 500
+    code = "internal_error"
+
+    def __init__(self, message: str) -> None:
+        super().__init__(message)
+        self.message = message
+
+    def body(self) -> ErrorBody:
+        return ErrorBody(status=self.status, error=self.code, message=self.message)
+
+
+class BadRequest(ApiError):  # noqa: N818 - HTTP status names
+    status, code = 400, "bad_request"
+
+
+class InvalidImage(BadRequest):
+    code = "invalid_image"
+
+
+class Unauthorized(ApiError):  # noqa: N818 - HTTP status names
+    status, code = 401, "unauthorized"
+
+
+class MutationsDisabled(ApiError):  # noqa: N818 - HTTP status names
+    status, code = 403, "mutations_disabled"
+
+
+class NotFound(ApiError):  # noqa: N818 - HTTP status names
+    status, code = 404, "not_found"
+
+
+class PayloadTooLarge(ApiError):  # noqa: N818 - HTTP status names
+    status, code = 413, "payload_too_large"
+
+
+class UnsupportedMediaType(ApiError):  # noqa: N818 - HTTP status names
+    status, code = 415, "unsupported_media_type"
+
+
+class Unavailable(ApiError):  # noqa: N818 - HTTP status names
+    status, code = 503, "unavailable"
+
+
+def validation_message(exc: ValidationError, default_where: str = "query") -> str:
+    """One line per problem, naming the parameter: ``limit: Input should be ... (got 'abc')``."""
+    parts = []
+    for err in exc.errors():
+        raw = list(err.get("loc", ()))
+        where = raw.pop(0) if raw and raw[0] in ("query", "path", "body", "header") else default_where
+        loc = [str(x) for x in raw]
+        name = ".".join(loc) or where
+        if err.get("type") == "json_invalid":
+            parts.append(f"the body is not valid JSON ({err.get('msg', 'invalid')})")
+            continue
+        if err.get("type") == "extra_forbidden":
+            parts.append(f"unknown {'field' if where == 'body' else 'parameter'} {name!r}")
+            continue
+        msg = err.get("msg", "invalid")
+        if "input" in err and err.get("type") not in ("missing",) and not isinstance(err["input"], dict):
+            msg += f" (got {err['input']!r})"
+        parts.append(f"{name}: {msg}")
+    return "; ".join(parts)
+
+
+def parse_params(model: type[M], params: Mapping[str, Any], what: str = "") -> M:
+    """Validate transport parameters (strings) into a ``*Query`` model; ``BadRequest`` naming the bad field."""
+    try:
+        return model.model_validate(dict(params))
+    except ValidationError as exc:
+        accepted = ", ".join(model.model_fields)
+        raise BadRequest(f"{what}{validation_message(exc)} (accepted parameters: {accepted})") from None
+
+
+def parse_body(model: type[M], body: bytes | str | None) -> M:
+    """Validate a JSON request body into a mutation model; ``BadRequest`` naming the bad field."""
+    if body is None or (isinstance(body, bytes | str) and not body.strip()):
+        raise BadRequest(f"a JSON body is required: {_example(model)}")
+    try:
+        return model.model_validate_json(body)
+    except ValidationError as exc:
+        raise BadRequest(f"{validation_message(exc, 'body')}; expected {_example(model)}") from None
+
+
+def _example(model: type[BaseModel]) -> str:
+    return "{" + ", ".join(f'"{k}": ...' for k in model.model_fields) + "}"
+
+
+def bearer_token(header: str | bytes | None) -> str | None:
+    """The token of an ``Authorization: Bearer <token>`` value (also the Zenoh query attachment)."""
+    if header is None:
+        return None
+    if isinstance(header, bytes):
+        header = header.decode("utf-8", "replace")
+    scheme, _, token = header.strip().partition(" ")
+    if scheme.lower() != "bearer" or not token.strip():
+        return None
+    return token.strip()
+
+
+# ----------------------------------------------------------------------------------------------- images
+_PNG = b"\x89PNG\r\n\x1a\n"
+_JPEG = b"\xff\xd8\xff"
+
+
+def decode_image(data: bytes, *, max_bytes: int, max_pixels: int) -> np.ndarray:
+    """JPEG / PNG bytes -> BGR (or grey) uint8 image, refusing empty, oversized, non-image and corrupt input."""
+    n = len(data)
+    if n == 0:
+        raise BadRequest("the lookup image is empty: send JPEG or PNG bytes (or use frame_id)")
+    if n > max_bytes:
+        raise PayloadTooLarge(f"the lookup image is {n} bytes; the limit is {max_bytes} bytes")
+    if data.startswith(_PNG):
+        if n < 24 or data[12:16] != b"IHDR":
+            raise InvalidImage("the lookup image is a corrupt PNG (no IHDR header)")
+        w, h = struct.unpack(">II", data[16:24])
+        if w * h > max_pixels:
+            raise PayloadTooLarge(f"the lookup image is {w}x{h} pixels; the limit is {max_pixels} pixels")
+    elif not data.startswith(_JPEG):
+        raise UnsupportedMediaType(f"the lookup image must be JPEG or PNG; the body starts with 0x{data[:8].hex()}")
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    if img is None or img.size == 0:
+        kind = "PNG" if data.startswith(_PNG) else "JPEG"
+        raise InvalidImage(f"the lookup image could not be decoded (corrupt or truncated {kind})")
+    if img.shape[0] * img.shape[1] > max_pixels:
+        raise PayloadTooLarge(f"the lookup image is {img.shape[1]}x{img.shape[0]} pixels; "
+                              f"the limit is {max_pixels} pixels")
+    return img
+
+
+def to_png(image: np.ndarray) -> bytes:
+    ok, buf = cv2.imencode(".png", image)
+    if not ok:  # pragma: no cover - cv2 encodes any uint8 image
+        raise ApiError("could not encode PNG")
+    return buf.tobytes()
+
+
+# ----------------------------------------------------------------------------------------------- settings
+def _setting(settings: Any, name: str, default: Any) -> Any:
+    """``settings`` may be the whole ``Settings`` (has ``.http``), an ``HttpSettings`` or None (duck-typed: the
+    api layer does not import the service layer)."""
+    if settings is None:
+        return default
+    section = getattr(settings, "http", settings)
+    value = getattr(section, name, default)
+    if value is not None and hasattr(value, "get_secret_value"):
+        value = value.get_secret_value()
+    return default if value is None else value
+
+
+def _kinds(text: str | None, default: tuple[str, ...] | None) -> tuple[str, ...] | None:
+    if text is None or not text.strip():
+        return default
+    kinds = tuple(k.strip() for k in text.split(",") if k.strip())
+    bad = [k for k in kinds if k not in EDGE_KINDS]
+    if bad:
+        raise BadRequest(f"kinds: unknown edge kind(s) {', '.join(bad)} (known: {', '.join(EDGE_KINDS)})")
+    return kinds
+
+
+def _summary(p) -> dict[str, Any]:
+    return {"id": p.id, "robots": list(p.robots), "label": p.label, "note": p.note, "visits": p.visit_count,
+            "first_seen": p.first_seen, "last_seen": p.last_seen, "reference_frame_id": p.reference_frame_id}
+
+
+# ----------------------------------------------------------------------------------------------- queries
+class MapQueries:
+    """Every query and mutation of the map API (thread-safe: transports call it from worker threads).
+
+    ``store``: a ``storage.MapStore``; ``mapper``: ``service.mapper.Mapper`` (or anything with its read-only
+    ``lookup(image=, frame_id=, k=)``), None: lookups answer 503; ``settings``: ``Settings`` / ``HttpSettings``
+    (``api_token``, ``max_lookup_image_bytes``, ``max_lookup_image_pixels``), None: defaults, mutations disabled.
+    """
+
+    def __init__(self, store, mapper=None, settings=None) -> None:
+        self.store = store
+        self.mapper = mapper
+        self.api_token: str | None = _setting(settings, "api_token", None) or None
+        self.max_image_bytes = int(_setting(settings, "max_lookup_image_bytes", DEFAULT_MAX_IMAGE_BYTES))
+        self.max_image_pixels = int(_setting(settings, "max_lookup_image_pixels", DEFAULT_MAX_IMAGE_PIXELS))
+        self.patch_owner = str(getattr(mapper, "owner", None) or _setting(settings, "patch_owner", "default"))
+        self._lock = threading.Lock()
+        self._layout_cache: tuple[Any, dict[int, tuple[float, float]]] | None = None
+        self._patches: tuple[int, Any, tuple[int, ...]] | None = None
+        self.counts: dict[str, int] = {}
+
+    def count(self, what: str) -> None:
+        with self._lock:
+            self.counts[what] = self.counts.get(what, 0) + 1
+
+    # ------------------------------------------------------------------ helpers
+    def _graph(self):
+        g = self.store.graph()
+        g.refresh()  # other processes' commits (one cheap query); own commits are followed already
+        return g
+
+    def _place(self, place_id: int):
+        try:
+            return self.store.get_place(int(place_id))
+        except StoreNotFound:
+            raise NotFound(f"no place {place_id}") from None
+
+    def authorize(self, token: str | None) -> None:
+        """Mutations need the configured bearer token; refused when none is configured."""
+        if not self.api_token:
+            raise MutationsDisabled("mutations are disabled: no api token is configured "
+                                    "(set http.api_token or SEMSLAM_HTTP__API_TOKEN)")
+        if not token:
+            raise Unauthorized("this mutation needs a bearer token (Authorization: Bearer <token>)")
+        if not secrets.compare_digest(token.encode(), self.api_token.encode()):
+            raise Unauthorized("invalid bearer token")
+
+    # ------------------------------------------------------------------ reads
+    def info(self) -> ApiInfo:
+        s = self.store.stats()
+        return ApiInfo(places=s["places"], frames=s["frames"], edges=s["edges"], robots=s["robots"],
+                       mutations_enabled=bool(self.api_token), lookup_available=self.mapper is not None,
+                       max_lookup_image_bytes=self.max_image_bytes)
+
+    def list_places(self, q: PlacesQuery | None = None) -> PlaceList:
+        q = q or PlacesQuery()
+        if q.since is not None and q.until is not None and q.since > q.until:
+            raise BadRequest(f"since ({q.since}) is after until ({q.until})")
+        filters = {"robot": q.robot, "label": q.label, "since": q.since, "until": q.until}
+        places = self.store.list_places(**filters, limit=q.limit, offset=q.offset, newest_first=q.newest_first)
+        total = self.store.count_places(**filters)
+        return PlaceList(total=total, offset=q.offset, limit=q.limit,
+                         places=[PlaceSummary(**_summary(p)) for p in places])
+
+    def place(self, place_id: int) -> PlaceDetail:
+        p = self._place(place_id)
+        g = self._graph()
+        try:
+            edges = g.edges_of(p.id)
+        except StoreNotFound:  # committed after the graph's last refresh
+            edges = []
+        neighbours = sorted(
+            (Neighbour(place_id=e["dst"] if e["src"] == p.id else e["src"], edge_id=e["id"], kind=e["kind"],
+                       score=e["score"], count=e["count"], note=e["note"]) for e in edges),
+            key=lambda n: (n.place_id, n.edge_id))
+        frames = self.store.frames_of_place(p.id, newest_first=True)
+        recent = [FrameRef(id=f.id, robot_id=f.robot_id, seq=f.seq, stamp=f.stamp, kind=f.kind,
+                           similarity=f.similarity, source=f.source) for f in frames[:10]]
+        return PlaceDetail(**_summary(p), neighbours=neighbours, frames=len(frames), recent_frames=recent,
+                           has_thumbnail=self._thumbnail_frame(p) is not None)
+
+    def _subgraph(self, q: GraphQuery) -> nx.MultiGraph:
+        kinds = _kinds(q.kinds, None)
+        g = self._graph()
+        if q.around is not None:
+            if q.around not in g:
+                self._place(q.around)  # NotFound when it is not in the map at all
+            try:
+                sub = g.ego(q.around, radius=q.hops, kinds=kinds)
+            except StoreNotFound:
+                raise NotFound(f"no place {q.around}") from None
+            if q.robot is not None or q.since is not None or q.until is not None:
+                keep = [n for n, d in sub.nodes(data=True)
+                        if (q.robot is None or q.robot in d["robots"])
+                        and (q.since is None or d["last_seen"] >= q.since)
+                        and (q.until is None or d["first_seen"] <= q.until)]
+                sub = sub.subgraph(keep).copy()
+            return sub
+        if q.robot is None and q.since is None and q.until is None and kinds is None:
+            return g.to_networkx()
+        return g.subgraph(robot=q.robot, since=q.since, until=q.until, kinds=kinds)
+
+    def graph(self, q: GraphQuery | None = None) -> NodeLinkGraph:
+        """Node-link JSON (``networkx.node_link_data``, edges under ``"edges"``) of the map or a subgraph."""
+        q = q or GraphQuery()
+        sub = self._subgraph(q)
+        data = self._node_link(sub)
+        if q.layout:
+            pos = self.layout(sub)
+            for n in data["nodes"]:
+                n["x"], n["y"] = pos.get(n["id"], (0.5, 0.5))
+        data["graph"] = {"api_version": "v1",
+                         "filters": q.model_dump(exclude_none=True, exclude_defaults=True, exclude={"layout"}),
+                         "places": sub.number_of_nodes(), "edges": sub.number_of_edges()}
+        return NodeLinkGraph.model_validate(data)
+
+    @staticmethod
+    def _node_link(sub: nx.MultiGraph) -> dict[str, Any]:
+        data = nx.node_link_data(sub, edges="edges")
+        for n in data["nodes"]:
+            n["robots"] = list(n.get("robots", ()))
+        return data
+
+    def graphml(self, q: GraphQuery | None = None) -> str:
+        q = q or GraphQuery()
+        return self.store.graph().graphml(self._subgraph(q))
+
+    def layout(self, sub: nx.MultiGraph) -> dict[int, tuple[float, float]]:
+        """Node positions in [0, 1]^2 (networkx spring layout, seeded: the same map gives the same picture);
+        cached for the last graph asked."""
+        key = (frozenset(sub.nodes), frozenset(sub.edges(keys=True)))
+        with self._lock:
+            if self._layout_cache is not None and self._layout_cache[0] == key:
+                return self._layout_cache[1]
+        if sub.number_of_nodes() == 0:
+            return {}
+        simple = nx.Graph(sub)
+        n = simple.number_of_nodes()
+        iterations = LAYOUT_MAX_ITERATIONS if n <= 2000 else 15
+        raw = nx.spring_layout(simple, seed=7, iterations=iterations)
+        xy = np.array(list(raw.values()), dtype=float).reshape(-1, 2)
+        lo, span = xy.min(axis=0), np.ptp(xy, axis=0)
+        span[span == 0] = 1.0
+        xy = 0.04 + 0.92 * (xy - lo) / span
+        pos = {int(k): (round(float(x), 5), round(float(y), 5)) for k, (x, y) in zip(raw, xy, strict=True)}
+        with self._lock:
+            self._layout_cache = (key, pos)
+        return pos
+
+    def path(self, q: PathQuery) -> PathResult:
+        """Fewest-edges path (networkx BFS over the place graph) over traversal and revisit edges by default."""
+        kinds = _kinds(q.kinds, DEFAULT_PATH_KINDS)
+        for pid in (q.source, q.target):
+            self._place(pid)
+        g = self._graph()
+        try:
+            nodes = g.shortest_path(q.source, q.target, kinds=kinds)
+        except StoreNotFound as exc:
+            raise NotFound(str(exc)) from None
+        if nodes is None:
+            return PathResult(source=q.source, target=q.target, found=False, hops=None, places=[], steps=[],
+                              kinds=list(kinds))
+        steps = []
+        for u, v in zip(nodes, nodes[1:], strict=False):
+            cands = [e for e in g.edges_of(u) if {e["src"], e["dst"]} == {u, v} and e["kind"] in kinds]
+            cands.sort(key=lambda e: (kinds.index(e["kind"]), e["id"]))
+            steps.append(PathStep(source=u, target=v, edge_id=cands[0]["id"], kind=cands[0]["kind"]))
+        return PathResult(source=q.source, target=q.target, found=True, hops=len(nodes) - 1, places=nodes,
+                          steps=steps, kinds=list(kinds))
+
+    # ------------------------------------------------------------------ images
+    def _thumbnail_frame(self, p) -> int | None:
+        ids = [p.reference_frame_id] if p.reference_frame_id is not None else []
+        for fid in ids:
+            try:
+                if self.store.get_thumbnail(fid) is not None:
+                    return fid
+            except StoreNotFound:
+                pass
+        for f in self.store.frames_of_place(p.id, newest_first=False, thumbnail=True):
+            if f.thumbnail:
+                return f.id
+        return None
+
+    def thumbnail_png(self, place_id: int) -> bytes:
+        """The place's reference frame thumbnail (or its oldest kept frame's) as PNG."""
+        p = self._place(place_id)
+        fid = self._thumbnail_frame(p)
+        if fid is None:
+            raise NotFound(f"place {p.id} has no stored thumbnail")
+        data, media = self.store.get_thumbnail(fid)
+        if media == "image/png":
+            return data
+        img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+        if img is None:
+            raise ApiError(f"the stored thumbnail of frame {fid} ({media}) could not be decoded")
+        return to_png(img)
+
+    def _patch_memory(self):
+        """The long-term memory as a ``semslam_core.patch_memory.PatchMemory`` (decoded once per change)."""
+        from semslam_core.patch_memory import PatchMemory, PatchRecord
+
+        rev = self.store.current_rev()
+        with self._lock:
+            if self._patches is not None and self._patches[0] == rev:
+                return self._patches[1], self._patches[2]
+        entries = self.store.load_patch_memory(owner=self.patch_owner)
+        mem = PatchMemory()
+        shapes: dict[tuple[int, ...], int] = {}
+        for e in entries.values():
+            px = cv2.imdecode(np.frombuffer(e.pixels, np.uint8), cv2.IMREAD_UNCHANGED)
+            if px is None:
+                log.warning("patch of category %d: stored pixels (%s) do not decode", e.category, e.pixels_type)
+                continue
+            mem.put(PatchRecord(e.category, e.signature, px, e.distance, e.source_frame_id))
+            shapes[px.shape] = shapes.get(px.shape, 0) + 1
+        shape = max(shapes, key=shapes.get) if shapes else ()
+        with self._lock:
+            self._patches = (rev, mem, shape)
+        return mem, shape
+
+    def reconstruction_png(self, place_id: int) -> bytes:
+        """The place's reference frame "as the model sees it" (thesis 5.2): each patch of its category grid
+        replaced by its category's best-fit patch from long-term memory, as PNG."""
+        p = self._place(place_id)
+        if p.reference_frame_id is None:
+            raise NotFound(f"place {p.id} has no reference frame")
+        try:
+            frame = self.store.get_frame(p.reference_frame_id, vectors=False, thumbnail=False)
+        except StoreNotFound:
+            raise NotFound(f"the reference frame {p.reference_frame_id} of place {p.id} is not stored") from None
+        if frame.category_grid is None:
+            raise NotFound(f"the reference frame {frame.id} of place {p.id} has no category grid")
+        mem, shape = self._patch_memory()
+        if len(mem) == 0:
+            raise NotFound("the long-term (patch) memory is empty")
+        return to_png(mem.reconstruct(frame.category_grid, shape))
+
+    # ------------------------------------------------------------------ lookup
+    def lookup(self, q: LookupQuery | None = None, image: bytes | None = None) -> LookupResult:
+        """Loop-closure lookup of an image (JPEG / PNG bytes) or a stored frame: ranked candidate places.
+        Read-only (``Mapper.lookup``)."""
+        q = q or LookupQuery()
+        t0 = time.perf_counter()
+        has_image = image is not None and len(image) > 0
+        if has_image and q.frame_id is not None:
+            raise BadRequest("give either an image body or frame_id, not both")
+        if not has_image and q.frame_id is None:
+            raise BadRequest("a lookup needs an image body (JPEG or PNG) or a frame_id parameter")
+        if has_image:
+            img = decode_image(image, max_bytes=self.max_image_bytes, max_pixels=self.max_image_pixels)
+            query = {"width": int(img.shape[1]), "height": int(img.shape[0]), "bytes": len(image)}
+        else:
+            img = None
+            try:
+                self.store.get_frame(q.frame_id, vectors=False, thumbnail=False)
+            except StoreNotFound:
+                raise NotFound(f"no frame {q.frame_id}") from None
+            query = {"frame_id": q.frame_id}
+        if self.mapper is None:
+            raise Unavailable("loop-closure lookup needs the mapper: it is served by the daemon (semslam serve)")
+        try:
+            found = self.mapper.lookup(image=img, frame_id=q.frame_id, k=q.k)
+        except (KeyError, StoreNotFound) as exc:
+            raise NotFound(str(exc.args[0]) if exc.args else "not found") from None
+        except ValueError as exc:
+            raise BadRequest(str(exc)) from None
+        labels: dict[int, str | None] = {}
+        for c in found:
+            if c.place_id not in labels:
+                try:
+                    labels[c.place_id] = self.store.get_place(c.place_id).label
+                except StoreNotFound:
+                    labels[c.place_id] = None
+        cands = [LookupCandidate(place_id=c.place_id, frame_id=c.frame_id, score=float(c.score),
+                                 verified=bool(c.verified), label=labels[c.place_id]) for c in found]
+        return LookupResult(query=query, candidates=cands, elapsed_ms=(time.perf_counter() - t0) * 1000.0)
+
+    # ------------------------------------------------------------------ mutations
+    def set_label(self, place_id: int, update: LabelUpdate, token: str | None) -> PlaceDetail:
+        self.authorize(token)
+        self._place(place_id)
+        self.store.set_label(int(place_id), update.label or None)
+        return self.place(place_id)
+
+    def set_note(self, place_id: int, update: NoteUpdate, token: str | None) -> PlaceDetail:
+        self.authorize(token)
+        self._place(place_id)
+        self.store.set_note(int(place_id), update.note or None)
+        return self.place(place_id)
+
+    def add_link(self, link: LinkCreate, token: str | None) -> Link:
+        """An operator link between two places (edge kind ``operator``)."""
+        self.authorize(token)
+        for pid in (link.source, link.target):
+            self._place(pid)
+        try:
+            eid = self.store.add_operator_edge(link.source, link.target, note=link.note)
+        except StorageError as exc:
+            raise BadRequest(str(exc)) from None
+        return self._link(eid)
+
+    def remove_link(self, link_id: int, token: str | None) -> Link:
+        """Remove an operator link (traversal and revisit edges are the robot's record and stay)."""
+        self.authorize(token)
+        e = self._edge(link_id)
+        if e.kind != "operator":
+            raise BadRequest(f"edge {link_id} is a {e.kind} edge; only operator links can be removed")
+        if e.removed:
+            raise NotFound(f"operator link {link_id} was already removed")
+        self.store.remove_edge(int(link_id))
+        return self._link(link_id)
+
+    def _edge(self, edge_id: int):
+        try:
+            return self.store.get_edge(int(edge_id))
+        except StoreNotFound:
+            raise NotFound(f"no link {edge_id}") from None
+
+    def _link(self, edge_id: int) -> Link:
+        e = self._edge(edge_id)
+        return Link(id=e.id, source=e.src, target=e.dst, kind=e.kind, note=e.note, removed=e.removed)
