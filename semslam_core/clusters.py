@@ -1,8 +1,8 @@
 """Clusters of categories (thesis 4.1.5, eq. 4.19-4.20, Fig. 4.7).
 
 Patches of the same category that are 4-connected (vertical / horizontal neighbours, not diagonal; Fig. 4.5) form a
-cluster. The connected components come from ``scipy.sparse.csgraph.connected_components`` over the graph of
-equal-category 4-neighbours (the library replaces the thesis' breadcrumb walk). Clusters smaller than ``min_size``
+cluster. The connected components come from OpenCV (``cv2.connectedComponents``, connectivity 4, once per category
+present), replacing the thesis' breadcrumb walk. Clusters smaller than ``min_size``
 (default 2: single patches are trivial, 4.1.6) are dropped; patches with category ``-1`` (unknown, from a
 non-learning lookup) never join a cluster.
 
@@ -15,11 +15,11 @@ centroid's quadrant is ``q = floor((coordinate + 0.5) * 3 / extent) + 1`` along 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
 
 @dataclass(frozen=True)
@@ -52,67 +52,68 @@ class Cluster:
 
 def quadrant_of(x: float, y: float, rows: int, cols: int) -> tuple[int, int]:
     """Quadrant ``(qx, qy)`` in 1..3 of a point in patch coordinates (Fig. 4.7)."""
-    qx = min(2, max(0, int(np.floor((x + 0.5) * 3.0 / cols)))) + 1
-    qy = min(2, max(0, int(np.floor((y + 0.5) * 3.0 / rows)))) + 1
+    qx = min(2, max(0, math.floor((x + 0.5) * 3.0 / cols))) + 1
+    qy = min(2, max(0, math.floor((y + 0.5) * 3.0 / rows))) + 1
     return qx, qy
 
 
 def label_components(category_grid: np.ndarray) -> np.ndarray:
-    """(rows, cols) component label per patch: 4-connected equal categories share a label (-1 for category -1)."""
+    """(rows, cols) int32 component label per patch: 4-connected equal categories share a label, labels are
+    numbered from 0 in order of first (row-major) patch; -1 where the category is -1 (unknown).
+
+    One ``cv2.connectedComponents(connectivity=4)`` call per category present (at most rows*cols tiny images)."""
     g = np.asarray(category_grid)
     if g.ndim != 2 or g.size == 0:
         raise ValueError(f"category grid must be a non-empty 2-D array, got shape {g.shape}")
-    rows, cols = g.shape
-    idx = np.arange(rows * cols).reshape(rows, cols)
-    valid = g >= 0
-    h = (g[:, :-1] == g[:, 1:]) & valid[:, :-1]
-    v = (g[:-1, :] == g[1:, :]) & valid[:-1, :]
-    src = np.concatenate([idx[:, :-1][h], idx[:-1, :][v]])
-    dst = np.concatenate([idx[:, 1:][h], idx[1:, :][v]])
-    n = rows * cols
-    adj = coo_matrix((np.ones(len(src), dtype=np.int8), (src, dst)), shape=(n, n)).tocsr()
-    _, labels = connected_components(adj, directed=False)
-    labels = labels.reshape(rows, cols)
-    labels[~valid] = -1
+    labels = np.full(g.shape, -1, dtype=np.int32)
+    offset = 0
+    for cat in np.unique(g[g >= 0]).tolist():
+        mask = (g == cat).astype(np.uint8)
+        n, lab = cv2.connectedComponents(mask, connectivity=4, ltype=cv2.CV_32S)
+        sel = lab > 0
+        labels[sel] = lab[sel] - 1 + offset
+        offset += n - 1
+    # renumber by first patch so the order does not depend on category ids
+    flat = labels.ravel()
+    valid = flat >= 0
+    if valid.any():
+        _, first = np.unique(flat[valid], return_index=True)
+        order = np.argsort(np.flatnonzero(valid)[first], kind="stable")
+        remap = np.empty(len(order), dtype=np.int32)
+        remap[order] = np.arange(len(order), dtype=np.int32)
+        flat[valid] = remap[flat[valid]]
     return labels
 
 
 def find_clusters(category_grid: np.ndarray, min_size: int = 2) -> list[Cluster]:
     """4-connected same-category clusters of at least ``min_size`` patches (thesis 4.1.5, eq. 4.19-4.20)."""
     g = np.asarray(category_grid)
-    labels = label_components(g)
+    labels = label_components(g).ravel()
     rows, cols = g.shape
-    flat = labels.ravel()
-    valid = flat >= 0
+    valid = labels >= 0
     if not valid.any():
         return []
-    lab = flat[valid]
+    lab = labels[valid]
     pidx = np.flatnonzero(valid)
-    order = np.argsort(lab, kind="stable")  # patches grouped by label, row-major inside each group
-    lab_sorted = lab[order]
-    p_sorted = pidx[order]
-    starts = np.flatnonzero(np.r_[True, lab_sorted[1:] != lab_sorted[:-1]])
-    ends = np.r_[starts[1:], len(lab_sorted)]
-    out: list[tuple[int, Cluster]] = []
+    n = int(lab.max()) + 1
+    sizes = np.bincount(lab, minlength=n)
+    ys, xs = np.divmod(pidx, cols)
+    cx = np.bincount(lab, weights=xs, minlength=n) / np.maximum(sizes, 1)
+    cy = np.bincount(lab, weights=ys, minlength=n) / np.maximum(sizes, 1)
+    order = np.argsort(lab, kind="stable")  # patches grouped by label, row-major within a label
+    bounds = np.concatenate([[0], np.cumsum(sizes)])
     gflat = g.ravel()
-    for s, e in zip(starts, ends, strict=True):
-        size = int(e - s)
-        if size < min_size:
-            continue
-        members = p_sorted[s:e]
-        ys, xs = np.divmod(members, cols)
-        cx, cy = float(xs.mean()), float(ys.mean())
+    out = []
+    for c in np.flatnonzero(sizes >= min_size).tolist():  # labels are numbered by first patch
+        members = pidx[order[bounds[c] : bounds[c + 1]]]
+        x, y = float(cx[c]), float(cy[c])
         out.append(
-            (
-                int(members[0]),
-                Cluster(
-                    category=int(gflat[members[0]]),
-                    size=size,
-                    centroid=(cx, cy),
-                    quadrant=quadrant_of(cx, cy, rows, cols),
-                    patches=tuple(int(m) for m in members),
-                ),
+            Cluster(
+                category=int(gflat[members[0]]),
+                size=int(sizes[c]),
+                centroid=(x, y),
+                quadrant=quadrant_of(x, y, rows, cols),
+                patches=tuple(members.tolist()),
             )
         )
-    out.sort(key=lambda t: t[0])
-    return [c for _, c in out]
+    return out

@@ -107,32 +107,50 @@ class FuzzyART:
 
     # ---- the algorithm ---------------------------------------------------------------------------
     def learn(self, signatures: np.ndarray) -> np.ndarray:
-        """Categorise and learn each signature once, in order; returns the category id of each (may create ids)."""
+        """Categorise and learn each signature once, in order; returns the category id of each (may create ids).
+
+        ``|I ^ w_j|`` of every signature against every existing category is computed at once; after each step
+        only the column of the category that was created or changed is recomputed for the signatures still to
+        come, so the sequential semantics are kept exactly."""
         x = self._check(signatures)
         coded = self.complement_code(x)
-        out = np.empty(len(coded), dtype=np.int64)
+        p = len(coded)
+        out = np.empty(p, dtype=np.int64)
+        if p == 0:
+            return out
         # |I| = dim under complement coding; summed per input so that rounding in x + (1 - x) cannot make an
         # input fail the vigilance test against its own copy (matters at rho = 1)
-        rho_norm = self.vigilance * coded.sum(axis=1)
-        for i, i_vec in enumerate(coded):
+        need = self.vigilance * coded.sum(axis=1)
+        n0 = self._n
+        while self._w.shape[0] < n0 + p:
+            self._grow()
+        # score[i, j] = T_j for signature i, or -1 where category j fails the vigilance test
+        score = np.full((p, n0 + p), -1.0, dtype=np.float64)
+        if n0:
+            m = np.minimum(coded[:, None, :], self._w[None, :n0, :]).sum(axis=2)
+            score[:, :n0] = np.where(m >= need[:, None], m / (self.alpha + self._wsum[:n0]), -1.0)
+        beta = self.beta
+        for i in range(p):
             n = self._n
-            if n:
-                w = self._w[:n]
-                match = np.minimum(w, i_vec).sum(axis=1)
-                choice = match / (self.alpha + self._wsum[:n])
-                choice[match < rho_norm[i]] = -1.0
-                j = int(np.argmax(choice))
-                if choice[j] >= 0.0:
-                    if self.beta == 1.0:
-                        new_w = np.minimum(w[j], i_vec)
-                    else:
-                        new_w = self.beta * np.minimum(w[j], i_vec) + (1.0 - self.beta) * w[j]
+            j = int(np.argmax(score[i, :n])) if n else -1
+            if j >= 0 and score[i, j] >= 0.0:
+                w = self._w[j]
+                new_w = np.minimum(w, coded[i])
+                if beta != 1.0:
+                    new_w = beta * new_w + (1.0 - beta) * w
+                self._counts[j] += 1
+                changed = bool((new_w != w).any())
+                if changed:
                     self._w[j] = new_w
                     self._wsum[j] = new_w.sum()
-                    self._counts[j] += 1
-                    out[i] = j
-                    continue
-            out[i] = self._new_category(i_vec)
+            else:
+                j = self._new_category(coded[i])
+                changed = True
+            out[i] = j
+            if changed and i + 1 < p:
+                rest = coded[i + 1 :]
+                m = np.minimum(rest, self._w[j]).sum(axis=1)
+                score[i + 1 :, j] = np.where(m >= need[i + 1 :], m / (self.alpha + self._wsum[j]), -1.0)
         return out
 
     def categorize(self, signatures: np.ndarray) -> np.ndarray:

@@ -1,6 +1,10 @@
 import json
 
 import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+from scipy import ndimage
 
 from semslam_core.clusters import find_clusters, label_components, quadrant_of
 from semslam_core.semantic_descriptor import CompassTag, SemanticDescriptor, describe, relation_tags
@@ -84,3 +88,21 @@ def test_descriptor_json_round_trip():
     empty = describe(np.arange(40).reshape(5, 8))
     assert empty.n_clusters == 0 and empty.relations.shape == (0, 0)
     assert SemanticDescriptor.from_dict(json.loads(json.dumps(empty.to_dict()))) == empty
+
+
+@settings(max_examples=150, deadline=None)
+@given(arrays(np.int64, st.tuples(st.integers(1, 7), st.integers(1, 9)), elements=st.integers(-1, 3)))
+def test_components_match_scipy_ndimage_label(g):
+    """Oracle: the same partition as scipy.ndimage.label (4-connectivity) run per category."""
+    ours = label_components(g)
+    ref = np.full(g.shape, -1)
+    offset = 0
+    for cat in np.unique(g[g >= 0]):
+        lab, n = ndimage.label(g == cat)  # default structure: 4-connectivity
+        ref[lab > 0] = lab[lab > 0] - 1 + offset
+        offset += n
+    assert np.array_equal(ours < 0, ref < 0)
+    pairs = set(zip(ours[ours >= 0].tolist(), ref[ref >= 0].tolist(), strict=True))
+    assert len(pairs) == len(set(ours[ours >= 0].tolist())) == len(set(ref[ref >= 0].tolist()))
+    for c in find_clusters(g, min_size=1):
+        assert c.size == len(c.patches) and len({int(g.flat[p]) for p in c.patches}) == 1
