@@ -118,9 +118,11 @@ def validation_message(exc: ValidationError, default_where: str = "query") -> st
             parts.append(f"unknown {'field' if where == 'body' else 'parameter'} {name!r}")
             continue
         msg = err.get("msg", "invalid")
-        if "input" in err and err.get("type") not in ("missing",) and not isinstance(err["input"], dict):
+        if err.get("type") == "value_error":  # a model validator's own message
+            msg = msg.removeprefix("Value error, ")
+        elif "input" in err and err.get("type") != "missing" and not isinstance(err["input"], dict):
             msg += f" (got {err['input']!r})"
-        parts.append(f"{name}: {msg}")
+        parts.append(f"{name}: {msg}" if loc else msg)
     return "; ".join(parts)
 
 
@@ -236,6 +238,7 @@ class MapQueries:
     def __init__(self, store, mapper=None, settings=None) -> None:
         self.store = store
         self.mapper = mapper
+        self._lookup = getattr(mapper, "lookup", None)  # a frame processor without lookup: lookups answer 503
         self.api_token: str | None = _setting(settings, "api_token", None) or None
         self.max_image_bytes = int(_setting(settings, "max_lookup_image_bytes", DEFAULT_MAX_IMAGE_BYTES))
         self.max_image_pixels = int(_setting(settings, "max_lookup_image_pixels", DEFAULT_MAX_IMAGE_PIXELS))
@@ -275,7 +278,7 @@ class MapQueries:
     def info(self) -> ApiInfo:
         s = self.store.stats()
         return ApiInfo(places=s["places"], frames=s["frames"], edges=s["edges"], robots=s["robots"],
-                       mutations_enabled=bool(self.api_token), lookup_available=self.mapper is not None,
+                       mutations_enabled=bool(self.api_token), lookup_available=callable(self._lookup),
                        max_lookup_image_bytes=self.max_image_bytes)
 
     def list_places(self, q: PlacesQuery | None = None) -> PlaceList:
@@ -483,10 +486,10 @@ class MapQueries:
             except StoreNotFound:
                 raise NotFound(f"no frame {q.frame_id}") from None
             query = {"frame_id": q.frame_id}
-        if self.mapper is None:
+        if not callable(self._lookup):
             raise Unavailable("loop-closure lookup needs the mapper: it is served by the daemon (semslam serve)")
         try:
-            found = self.mapper.lookup(image=img, frame_id=q.frame_id, k=q.k)
+            found = self._lookup(image=img, frame_id=q.frame_id, k=q.k)
         except (KeyError, StoreNotFound) as exc:
             raise NotFound(str(exc.args[0]) if exc.args else "not found") from None
         except ValueError as exc:
