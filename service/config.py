@@ -48,10 +48,14 @@ class StorageSettings(_Section):
 
     database_url: str = Field("sqlite:///semslam.db", description="SQLAlchemy URL (sqlite:/// or postgresql+psycopg://)")
     keep_last_frames: int | None = Field(
-        20, ge=0, description="retention: keep each place's reference frame and its last N frames (None: keep all)")
+        20, ge=0, description="retention: keep each place's reference frame and its last N other frames (None: all)")
     frame_sample_every: int = Field(
         10, ge=0, description="besides keyframes (new place / revisit), keep every Nth frame (0: keyframes only)")
     busy_timeout_s: float = Field(30.0, gt=0.0, description="how long a SQLite reader / writer waits for a lock")
+    frames_per_transaction: int = Field(
+        1, ge=1, le=100, description="processed frames per database transaction (a crash loses at most these)")
+    max_batch_delay_s: float = Field(
+        1.0, gt=0.0, description="with frames_per_transaction > 1: commit a pending batch after this long")
 
 
 class ZenohSettings(_Section):

@@ -48,6 +48,7 @@ log = logging.getLogger(__name__)
 SOFTWARE = "semslam 0.1.0"
 DEFAULT_BUSY_TIMEOUT_S = 30.0
 _READ_RETRIES = 5
+_SKELETON = "\0skeleton"  # key of the saved JSON skeleton in the per-owner ART cache (no array has this name)
 
 
 def open_map_store(
@@ -56,17 +57,22 @@ def open_map_store(
     create: bool = True,
     keep_last_frames: int | None = None,
     busy_timeout_s: float = DEFAULT_BUSY_TIMEOUT_S,
+    frames_per_transaction: int = 1,
+    max_batch_delay_s: float = 1.0,
     echo: bool = False,
 ) -> MapStore:
     """Open (and with ``create`` make) the map at a SQLAlchemy URL.
 
     ``sqlite:///path.db`` (default backend), ``sqlite://`` (in memory: one connection, calls serialised),
-    ``postgresql+psycopg://user@host:port/db``. ``keep_last_frames``: the retention policy applied at each
-    commit to the places that got frames (keep each place's reference frame and its last N frames; None
-    keeps everything). Raises ``SchemaVersionError`` for a database made by an incompatible version and
-    ``StorageError`` for a missing map with ``create=False`` or an unusable URL.
+    ``postgresql+psycopg://user@host:port/db``. ``keep_last_frames``: the retention policy applied at the end of
+    each write block to the places that got frames (keep each place's reference frame and its last N other
+    frames, delete the rest with their retrieval vectors; None keeps everything). ``frames_per_transaction``:
+    write blocks per database transaction (1: each block commits on its own; see ``MapStore.write``).
+    Raises ``SchemaVersionError`` for a database made by an incompatible version and ``StorageError`` for a
+    missing map with ``create=False`` or an unusable URL.
     """
-    return MapStore(url, create=create, keep_last_frames=keep_last_frames, busy_timeout_s=busy_timeout_s, echo=echo)
+    return MapStore(url, create=create, keep_last_frames=keep_last_frames, busy_timeout_s=busy_timeout_s,
+                    frames_per_transaction=frames_per_transaction, max_batch_delay_s=max_batch_delay_s, echo=echo)
 
 
 def _is_busy(exc: BaseException) -> bool:
@@ -109,8 +115,9 @@ class MapStore:
     """The map database. Create with ``open_map_store``. Thread-safe: reads from any thread; writes are
     serialised (one ``write()`` block at a time per process, across processes by the database)."""
 
-    def __init__(self, url: str, *, create: bool, keep_last_frames: int | None, busy_timeout_s: float,
-                 echo: bool = False) -> None:
+    def __init__(self, url: str, *, create: bool = True, keep_last_frames: int | None = None,
+                 busy_timeout_s: float = DEFAULT_BUSY_TIMEOUT_S, frames_per_transaction: int = 1,
+                 max_batch_delay_s: float = 1.0, echo: bool = False) -> None:
         try:
             self._url = make_url(url)
         except Exception as exc:
@@ -118,6 +125,12 @@ class MapStore:
         if keep_last_frames is not None and keep_last_frames < 0:
             raise StorageError(f"keep_last_frames must be >= 0 or None, got {keep_last_frames}")
         self.keep_last_frames = keep_last_frames
+        if frames_per_transaction < 1 or max_batch_delay_s <= 0:
+            raise StorageError("frames_per_transaction must be >= 1 and max_batch_delay_s > 0")
+        self.frames_per_transaction = int(frames_per_transaction)
+        self.max_batch_delay_s = float(max_batch_delay_s)
+        self._batch: _Batch | None = None
+        self._timer: threading.Timer | None = None
         self.dialect = self._url.get_backend_name()
         self._memory = False
         busy_ms = int(busy_timeout_s * 1000)
@@ -143,10 +156,11 @@ class MapStore:
         self._write_lock = threading.RLock()
         self._writer_thread: int | None = None
         self._stmt_cache: dict[tuple, Any] = {}
+        self._place_robots: set[tuple[int, str]] = set()  # (place, robot) pairs known to be stored
         self._graph = None
         self._graph_lock = threading.Lock()
         self._commit_listeners: list[Callable[[int], None]] = []
-        self._art_cache: dict[str, dict[str, list[bytes]]] = {}
+        self._art_cache: dict[str, dict[str, Any]] = {}
         try:
             self._prepare(create)
         except (StorageError, SchemaVersionError):
@@ -163,6 +177,9 @@ class MapStore:
         return self._url.render_as_string(hide_password=True)
 
     def close(self) -> None:
+        """Commit a pending batch, then release the connections."""
+        if self._batch is not None:
+            self.flush()
         self._write_engine.dispose()
         if self._read_engine is not self._write_engine:
             self._read_engine.dispose()
@@ -205,35 +222,109 @@ class MapStore:
     # ------------------------------------------------------------------ writing
     @contextlib.contextmanager
     def write(self) -> Iterator[Writer]:
-        """One transaction: commits when the block ends, rolls back (and re-raises) on an exception.
+        """One unit of work: commits when the block ends, rolls back (and re-raises) on an exception.
+
+        With ``frames_per_transaction`` n > 1, a block is a savepoint of a transaction shared by up to n blocks:
+        it commits with the n-th block, when ``max_batch_delay_s`` has passed since the first one (a timer
+        thread), or on ``flush()`` / ``close()``; a failing block rolls back alone. Until then other connections
+        (readers, other processes, this store's graph view) do not see it and ``w.committed`` is False.
         Blocks are serialised within the process; across processes the database serialises them."""
         if self._writer_thread == threading.get_ident():
             raise StorageError("store.write() is not re-entrant: use the Writer of the enclosing block")
+        committed_rev = None
         with self._write_lock:
             self._writer_thread = threading.get_ident()
-            session = self._Write()
-            writer = Writer(self, session)
             try:
-                yield writer
-                writer._finish()
-                session.commit()
-            except BaseException:
-                session.rollback()
-                writer._closed = True
-                raise
-            finally:
-                session.close()
-                self._writer_thread = None
-            writer._closed = True
-            writer._committed = True
-            for name, cache in writer._art_pending.items():
-                self._art_cache[name] = cache
-        if writer.rev is not None:
-            for listener in list(self._commit_listeners):
+                batch = self._batch
+                if batch is None:
+                    batch = self._batch = _Batch(self._Write())
+                writer = Writer(self, batch)
+                nested = batch.session.begin_nested() if self.frames_per_transaction > 1 else None
                 try:
-                    listener(writer.rev)
-                except Exception:  # a view must never break a committed write
-                    log.exception("commit listener failed")
+                    yield writer
+                    writer._finish()
+                    if nested is not None:
+                        nested.commit()
+                except BaseException:
+                    writer._closed = True
+                    self._abort_block(batch, nested)
+                    raise
+                writer._closed = True
+                batch.add(writer)
+                if batch.blocks >= self.frames_per_transaction or \
+                        time.monotonic() - batch.started >= self.max_batch_delay_s:
+                    committed_rev = self._commit_batch()
+                elif self._timer is None:
+                    self._timer = threading.Timer(self.max_batch_delay_s, self._timer_flush)
+                    self._timer.daemon = True
+                    self._timer.start()
+            finally:
+                self._writer_thread = None
+        self._notify(committed_rev)
+
+    def _abort_block(self, batch: _Batch, nested) -> None:
+        if nested is not None and batch.blocks > 0:
+            try:  # keep the earlier blocks of the batch
+                nested.rollback()
+                return
+            except Exception:
+                log.exception("savepoint rollback failed: dropping the uncommitted batch of %d blocks", batch.blocks)
+        try:
+            batch.session.rollback()
+        finally:
+            batch.session.close()
+            self._batch = None
+            self._cancel_timer()
+
+    def _commit_batch(self) -> int | None:
+        """Commit the pending batch (caller holds the write lock); returns its rev."""
+        batch = self._batch
+        if batch is None:
+            return None
+        self._batch = None
+        self._cancel_timer()
+        try:
+            batch.session.commit()
+        except BaseException:
+            batch.session.rollback()
+            raise
+        finally:
+            batch.session.close()
+        for w in batch.writers:
+            w._committed = True
+        self._art_cache.update(batch.art)
+        if len(self._place_robots) > 200_000:
+            self._place_robots.clear()
+        self._place_robots |= batch.place_robots
+        return batch.rev
+
+    def _cancel_timer(self) -> None:
+        if self._timer is not None and self._timer is not threading.current_thread():
+            self._timer.cancel()
+        self._timer = None
+
+    def _timer_flush(self) -> None:
+        try:
+            self.flush()
+        except Exception:
+            log.exception("committing the pending write batch failed")
+
+    def flush(self) -> None:
+        """Commit the pending batch now (a no-op with ``frames_per_transaction`` 1)."""
+        if self._writer_thread == threading.get_ident():
+            raise StorageError("flush() inside a write block")
+        with self._write_lock:
+            rev = self._commit_batch()
+        self._notify(rev)
+
+    def _notify(self, rev: int | None) -> None:
+        if rev is None:
+            return
+        for listener in list(self._commit_listeners):
+            try:
+                listener(rev)
+            except Exception:  # a view must never break a committed write
+                log.exception("commit listener failed")
 
     def add_commit_listener(self, fn: Callable[[int], None]) -> None:
         """Call ``fn(rev)`` after each write transaction of this store commits (in the writer's thread)."""
@@ -510,6 +601,26 @@ class MapStore:
             return self._graph
 
 
+class _Batch:
+    """The open transaction of one or more ``write()`` blocks."""
+
+    def __init__(self, session: OrmSession) -> None:
+        self.session = session
+        self.rev: int | None = None
+        self.blocks = 0
+        self.started = time.monotonic()
+        self.art: dict[str, dict[str, Any]] = {}
+        self.place_robots: set[tuple[int, str]] = set()
+        self.writers: list[Writer] = []
+
+    def add(self, w: Writer) -> None:
+        self.blocks += 1
+        self.rev = w.rev if w.rev is not None else self.rev
+        self.art.update(w._art_pending)
+        self.place_robots |= w._place_robots_new
+        self.writers.append(w)
+
+
 class Writer:
     """The unit of work of one ``store.write()`` block. Not thread-safe: use it from the thread that opened it.
 
@@ -517,13 +628,15 @@ class Writer:
     whole block (nothing of it is committed) unless the caller catches it inside the block.
     """
 
-    def __init__(self, store: MapStore, session: OrmSession) -> None:
+    def __init__(self, store: MapStore, batch: _Batch) -> None:
         self._store = store
-        self._s = session
-        self.rev: int | None = None
+        self._batch = batch
+        self._s = batch.session
+        self.rev: int | None = batch.rev  # set: an earlier block of this transaction bumped the counter
         self.pruned: list[int] = []  # frame ids deleted by the retention policy in this transaction
         self._frame_places: set[int] = set()
-        self._art_pending: dict[str, dict[str, list[bytes]]] = {}
+        self._art_pending: dict[str, dict[str, Any]] = {}
+        self._place_robots_new: set[tuple[int, str]] = set()
         self._closed = False
         self._committed = False
 
@@ -596,6 +709,7 @@ class Writer:
         self._s.add(p)
         self._s.flush()
         self._upsert(S.PlaceRobot, [{"place_id": p.id, "robot_id": robot_id}], ["place_id", "robot_id"], None)
+        self._place_robots_new.add((p.id, robot_id))
         robot.last_place_id = p.id
         return p.id
 
@@ -612,7 +726,12 @@ class Writer:
         if robot_id is not None:
             robot = self._ensure_robot(robot_id, stamp)
             robot.last_place_id = place_id
-            self._upsert(S.PlaceRobot, [{"place_id": place_id, "robot_id": robot_id}], ["place_id", "robot_id"], None)
+            key = (place_id, robot_id)
+            # place_robot rows are never deleted, so a remembered pair needs no statement
+            if key not in self._store._place_robots and key not in self._batch.place_robots:
+                self._upsert(S.PlaceRobot, [{"place_id": place_id, "robot_id": robot_id}], ["place_id", "robot_id"],
+                             None)
+                self._place_robots_new.add((place_id, robot_id))
 
     def set_reference_frame(self, place_id: int, frame_id: int) -> None:
         """The place's reference frame (thesis 4.1.1); it must be a frame of that place. Never pruned."""
@@ -728,14 +847,17 @@ class Writer:
         blocks that changed since the last save are rewritten, so saving every frame stays cheap."""
         self._begin()
         skeleton, arrays = split_state(state)
-        cache = self._store._art_cache.get(owner)
+        cache = self._batch.art.get(owner) or self._store._art_cache.get(owner)
         if cache is None:  # first save in this process: what the database holds
             cache = {}
             rows = self._s.execute(select(S.ArtRow.name, S.ArtRow.row, S.ArtRow.data)
                                    .where(S.ArtRow.owner == owner).order_by(S.ArtRow.name, S.ArtRow.row))
             for name, _row, data in rows:
                 cache.setdefault(name, []).append(bytes(data))
-        new_cache: dict[str, list[bytes]] = {}
+            meta = self._s.get(S.ArtMeta, owner)
+            if meta is not None:
+                cache[_SKELETON] = meta.state
+        new_cache: dict[str, Any] = {}
         upserts: list[dict[str, Any]] = []
         for name, arr in arrays.items():
             old = cache.get(name, [])
@@ -746,12 +868,14 @@ class Writer:
                 self._s.execute(delete(S.ArtRow).where(S.ArtRow.owner == owner, S.ArtRow.name == name,
                                                        S.ArtRow.row >= len(arr.blocks)))
             new_cache[name] = arr.blocks
-        for name in set(cache) - set(arrays):
+        for name in set(cache) - set(arrays) - {_SKELETON}:
             self._s.execute(delete(S.ArtRow).where(S.ArtRow.owner == owner, S.ArtRow.name == name))
         for i in range(0, len(upserts), 500):
             self._upsert(S.ArtRow, upserts[i : i + 500], ["owner", "name", "row"], ["data"])
-        self._upsert(S.ArtMeta, [{"owner": owner, "state": skeleton, "saved_at": time.time()}], ["owner"],
-                     ["state", "saved_at"])
+        if cache.get(_SKELETON) != skeleton:  # the skeleton changes when an array changes shape
+            self._upsert(S.ArtMeta, [{"owner": owner, "state": skeleton, "saved_at": time.time()}], ["owner"],
+                         ["state", "saved_at"])
+        new_cache[_SKELETON] = skeleton
         self._art_pending[owner] = new_cache
 
     def upsert_patch(self, category: int, signature: np.ndarray, pixels: bytes, *, distance: float,
@@ -775,10 +899,10 @@ class Writer:
         self._s.flush()
         doomed: list[int] = []
         for pid in place_ids:
-            ref = self._s.scalar(select(S.Place.reference_frame_id).where(S.Place.id == pid))
-            stmt = (select(S.Frame.id).where(S.Frame.place_id == pid).order_by(S.Frame.id.desc())
-                    .offset(keep_last))
-            doomed.extend(fid for fid in self._s.scalars(stmt) if fid != ref)
+            ref = select(S.Place.reference_frame_id).where(S.Place.id == pid).scalar_subquery()
+            stmt = (select(S.Frame.id).where(S.Frame.place_id == pid, S.Frame.id != func.coalesce(ref, -1))
+                    .order_by(S.Frame.id.desc()).offset(keep_last))
+            doomed.extend(self._s.scalars(stmt))
         if not doomed:
             return []
         self._begin()

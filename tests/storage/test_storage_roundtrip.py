@@ -249,3 +249,50 @@ def test_memory_sqlite_works(tmp_path):
         pid = w.add_place("r1", 1.0)
     assert s.get_place(pid).robots == ("r1",)
     s.close()
+
+
+def test_batched_transactions(db_url):
+    store = open_map_store(db_url, frames_per_transaction=3, max_batch_delay_s=30.0)
+    other = open_map_store(db_url)
+    try:
+        with store.write() as w1:
+            a = w1.add_place("r1", 1.0)
+        with pytest.raises(ValueError), store.write() as w:
+            w.add_place("r1", 2.0)
+            w.add_edge(a, a, "traversal")  # this block rolls back alone
+        with store.write() as w2:
+            b = w2.add_place("r1", 3.0)
+            w2.add_edge(a, b, "traversal")
+        assert not w1.committed and not w2.committed
+        assert other.count_places() == 0  # not visible before the batch commits
+        with store.write() as w3:
+            c = w3.add_place("r1", 4.0)
+        assert w1.committed and w3.committed
+        assert [p.id for p in other.list_places()] == [a, b, c]
+        assert [(e.src, e.dst) for e in other.list_edges()] == [(a, b)]
+        with store.write() as w:
+            d = w.add_place("r1", 5.0)
+        store.flush()
+        assert other.get_place(d).id == d
+        with store.write() as w:
+            e = w.add_place("r1", 6.0)
+    finally:
+        store.close()  # commits the pending block
+    assert other.get_place(e).first_seen == 6.0
+    other.close()
+
+
+def test_batch_timer_commits_an_idle_batch(tmp_path):
+    url = f"sqlite:///{tmp_path / 'm.db'}"
+    store = open_map_store(url, frames_per_transaction=100, max_batch_delay_s=0.2)
+    with store.write() as w:
+        pid = w.add_place("r1", 1.0)
+    import time
+
+    t_end = time.monotonic() + 10
+    while not w.committed and time.monotonic() < t_end:
+        time.sleep(0.02)
+    assert w.committed
+    with open_map_store(url) as other:
+        assert other.get_place(pid).id == pid
+    store.close()
