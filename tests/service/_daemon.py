@@ -35,7 +35,7 @@ class DaemonProcess:
 
     def start(self) -> DaemonProcess:
         env = {k: v for k, v in os.environ.items() if not k.startswith("SEMSLAM_")}
-        env["PYTHONPATH"] = str(REPO)
+        env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO), os.environ.get("PYTHONPATH")]))
         self._log = open(self.log_path, "ab")  # noqa: SIM115 - closed in stop()
         self.proc = subprocess.Popen([sys.executable, "-m", "service.cli", "-v", "serve", "-c", str(self.config)],
                                      cwd=self.workdir, env=env, stdout=self._log, stderr=subprocess.STDOUT)

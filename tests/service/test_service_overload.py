@@ -37,7 +37,7 @@ def test_overload_bounded_memory_counted_drops_fast_stats(tmp_path):
     try:
         with open_session(client_settings(d.endpoint)) as s:
             d.wait_ready(s)
-            env = {**os.environ, "PYTHONPATH": str(REPO)}
+            env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(REPO), os.environ.get("PYTHONPATH")]))}
             robot = subprocess.Popen(
                 [sys.executable, "-m", "service.cli", "replay", str(listing), "--robot", "flood", "--fps", "0",
                  "--loop", "--connect", d.endpoint, "--no-progress"],
