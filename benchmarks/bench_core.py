@@ -4,8 +4,10 @@
     .venv/bin/python benchmarks/bench_core.py --frames 300 --sizes 640x480
 
 Frames come from the procedural indoor simulator (rendered before timing, not timed). One thread: OpenCV and the
-BLAS libraries are limited to 1 thread before numpy is imported. Per stage it prints the median CPU time of the
-calling thread (``time.thread_time``: what one core spends, robust on a shared machine) and the median wall time.
+BLAS libraries are limited to 1 thread before numpy is imported. Per stage it prints the median and the minimum CPU
+time of the calling thread (``time.thread_time``: what one core spends; the minimum is the least disturbed frame on
+a shared machine) and the median wall time. The load average is printed too: on a busy machine the CPU figures
+grow with cache and core sharing.
 """
 
 from __future__ import annotations
@@ -111,15 +113,17 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     grid = PatchGrid()
     print(f"semslam_core bench: {args.frames} simulator frames per size, grid {grid.cols}x{grid.rows}, "
-          f"cv2 threads {cv2.getNumThreads()}, numpy {np.__version__}, OpenCV {cv2.__version__}")
+          f"cv2 threads {cv2.getNumThreads()}, numpy {np.__version__}, OpenCV {cv2.__version__}, "
+          f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
     for spec in args.sizes.split(","):
         w, h = (int(v) for v in spec.lower().split("x"))
         frames = sim_frames(args.frames, (w, h), args.seed)
         t, art, places, kept = bench(frames, grid)
         print(f"\n{w}x{h}: ms per frame (median over {len(frames)} frames)")
-        print(f"  {'stage':28s} {'cpu':>8s} {'wall':>8s}")
+        print(f"  {'stage':28s} {'cpu':>8s} {'cpu min':>8s} {'wall':>8s}")
         for name in t.cpu:
-            print(f"  {name:28s} {statistics.median(t.cpu[name]):8.3f} {statistics.median(t.wall[name]):8.3f}")
+            cpu, wall = t.cpu[name], t.wall[name]
+            print(f"  {name:28s} {statistics.median(cpu):8.3f} {min(cpu):8.3f} {statistics.median(wall):8.3f}")
         tot = t.cpu["TOTAL core step"]
         print(f"  total cpu ms: mean {statistics.fmean(tot):.3f}, p90 {np.percentile(tot, 90):.3f}")
         print(f"  categories after {len(frames)} frames: {art.n_categories}; places (new reference frames): "

@@ -140,13 +140,21 @@ class PatchMemory:
         if int(state.get("version", -1)) != STATE_VERSION:
             raise ValueError(f"unsupported PatchMemory state version {state.get('version')!r}")
         mem = cls()
-        counts = np.asarray(state["counts"], dtype=np.int64).reshape(-1)
-        sums = np.asarray(state["sums"], dtype=np.float64)
-        mem._counts = counts
-        mem._sums = sums.reshape(len(counts), -1) if len(counts) else np.zeros((0, 0))
+        mem.load_means_state(state)
         for d in state["records"]:
             mem.put(record_from_dict(d))
         return mem
+
+    def means_state(self) -> dict:
+        """JSON-serialisable running-mean statistics (per category signature sums and member counts)."""
+        return {"version": STATE_VERSION, "sums": self._sums.tolist(), "counts": self._counts.tolist()}
+
+    def load_means_state(self, state: dict) -> None:
+        """Restore ``means_state()`` (e.g. after ``put``-ting the stored records back on a restart)."""
+        counts = np.asarray(state["counts"], dtype=np.int64).reshape(-1)
+        sums = np.asarray(state["sums"], dtype=np.float64)
+        self._counts = counts
+        self._sums = sums.reshape(len(counts), -1) if len(counts) else np.zeros((0, 0))
 
     def put(self, record: PatchRecord) -> None:
         """Restore one record (e.g. loaded from the long-term memory store)."""

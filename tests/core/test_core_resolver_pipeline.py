@@ -108,3 +108,17 @@ def test_step_keeps_best_fit_patches_of_used_categories_and_reconstructs():
     assert recon.shape == (480, 640, 3)
     rec = pipe.memory.best(0)
     assert rec.source == "f0" and rec.pixels.shape == (96, 80, 3)
+
+
+def test_signatures_are_thread_safe():
+    """The scratch buffers are per thread: concurrent frames of different sizes give the sequential results."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from semslam_core.patch_signature import patch_signatures
+
+    frames = [_two_textures(i, *hw) for i, hw in enumerate([(480, 640), (120, 160), (240, 320), (480, 640)] * 3)]
+    expected = [patch_signatures(f, PatchGrid()) for f in frames]
+    with ThreadPoolExecutor(4) as pool:
+        got = list(pool.map(lambda f: patch_signatures(f, PatchGrid()), frames))
+    for e, g in zip(expected, got, strict=True):
+        assert np.array_equal(e, g)
