@@ -216,3 +216,36 @@ def load_settings(path: str | Path | None = None, **overrides: Any) -> Settings:
     except Exception as exc:  # pydantic.ValidationError: re-raise with the file named
         where = f"{path}: " if path else ""
         raise ValueError(f"{where}invalid configuration:\n{exc}") from None
+
+
+def settings_reference() -> str:
+    """Markdown tables of every settings section (field, type, default, description), from the models, so that the
+    README's configuration reference matches the code (docs/readme/30-service.md embeds this output)."""
+    import json as _json
+
+    def table(model: type[BaseModel], prefix: str) -> list[str]:
+        rows = ["| field | type | default | description |", "|---|---|---|---|"]
+        for name, f in model.model_fields.items():
+            ann = getattr(f.annotation, "__name__", None) or str(f.annotation).replace("typing.", "")
+            if f.is_required():
+                default = "(required)"
+            else:
+                value = f.get_default(call_default_factory=True)
+                if isinstance(value, BaseModel):
+                    continue
+                try:
+                    default = _json.dumps(value.get_secret_value() if hasattr(value, "get_secret_value") else value)
+                except TypeError:
+                    default = str(value)
+            desc = (f.description or "").replace("|", "\\|")
+            rows.append(f"| `{prefix}{name}` | {ann.replace('|', 'or')} | `{default}` | {desc} |")
+        return rows
+
+    out: list[str] = []
+    for section, f in Settings.model_fields.items():
+        model = f.annotation
+        doc = (model.__doc__ or "").strip().splitlines()[0] if model.__doc__ else ""
+        out += [f"### `[{section}]`", "", doc, "", *table(model, ""), ""]
+    out += ["### `[[ingest.ros2]]` (one table per topic)", "", Ros2TopicSettings.__doc__.strip(), "",
+            *table(Ros2TopicSettings, ""), ""]
+    return "\n".join(out)
