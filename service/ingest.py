@@ -334,6 +334,7 @@ class Receiver:
             self.queues.reject(exc, robot_id, key)
             return
         frame.source = f"{key}#{frame.seq}"
+        self.stats.on_sequence(robot_id, frame.seq)
         self.queues.offer(frame)
 
     def stop(self) -> None:

@@ -46,6 +46,8 @@ class RobotStats:
     dropped: int = 0
     rejected: int = 0
     last_seq: int | None = None
+    last_rx_seq: int | None = None
+    missing: int = 0
     places: int = 0
     revisits: int = 0
     processed_times: deque = field(default_factory=deque)
@@ -72,6 +74,7 @@ class Stats:
         self.processed = 0
         self.dropped = Counter()  # "queue_full" / "shutdown"
         self.rejected = Counter()  # by reason
+        self.missing = 0  # sequence numbers skipped by robots (frames that never reached the daemon)
         self.failed = 0  # processing raised (mapper error): logged, counted, the daemon goes on
         self.places_at_start = places_at_start
         self.new_places = 0
@@ -97,6 +100,17 @@ class Stats:
             r.received_times.append(time.monotonic())
             if len(r.received_times) > 100_000:
                 r.received_times.popleft()
+
+    def on_sequence(self, robot_id: str, seq: int) -> None:
+        """Note an accepted frame's sequence number: a jump forward counts the frames that never arrived (lost
+        upstream, or in the receive ring when the receive thread was starved). A jump back (robot restarted)
+        is not counted."""
+        with self._lock:
+            r = self._robot(robot_id)
+            if r.last_rx_seq is not None and seq > r.last_rx_seq + 1:
+                self.missing += seq - r.last_rx_seq - 1
+                r.missing += seq - r.last_rx_seq - 1
+            r.last_rx_seq = seq
 
     def on_rejected(self, reason: str, robot_id: str | None = None) -> None:
         with self._lock:
@@ -142,6 +156,7 @@ class Stats:
                     "dropped": r.dropped,
                     "rejected": r.rejected,
                     "last_seq": r.last_seq,
+                    "missing": r.missing,
                     "new_places": r.places,
                     "revisits": r.revisits,
                     "rate_in_hz": round(_rate(r.received_times, now), 2),
@@ -159,6 +174,7 @@ class Stats:
                 "rejected": dict(self.rejected),
                 "rejected_total": sum(self.rejected.values()),
                 "failed": self.failed,
+                "missing": self.missing,
                 "queued": self.queue_depth,
                 "places": self.places_at_start + self.new_places,
                 "new_places": self.new_places,
