@@ -111,3 +111,30 @@ def test_ros2_topics_rmw_zenoh_and_bridge():
     assert calls == [("bot2", 0, (48, 64, 3)), ("bot2", 1, (48, 64, 3)),
                      ("robot1", 100, (48, 64, 3)), ("robot1", 101, (48, 64, 3)), ("robot1", 102, (48, 64, 3))]
     assert d.stats.snapshot()["rejected"] == {"bad_cdr": 1}
+
+
+def test_daemon_hosts_the_map_api_over_zenoh_and_http():
+    import httpx
+
+    from storage import open_map_store
+
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    store = open_map_store("sqlite://")
+    with store.write() as w:
+        w.add_place("r1", 1.0)
+    settings = load_settings(zenoh={"listen": [ep]}, http={"enabled": True, "port": 0},
+                             daemon={"stats_log_interval_s": 0})
+    d = Daemon(settings, processor=FakeProcessor(), store=store).start()
+    try:
+        assert d.stats.places_at_start == 1
+        with open_session(client_settings(ep)) as s:
+            replies = list(s.get("semslam/v1/map/info", timeout=5.0))
+            assert replies and replies[0].ok is not None, replies
+            info = json.loads(replies[0].ok.payload.to_bytes())
+            assert "1" in json.dumps(info)
+        r = httpx.get(f"{d.http_url}/api/v1/places", timeout=5.0)
+        assert r.status_code == 200, r.text
+    finally:
+        d.request_stop()
+        d.run()
+        store.close()
