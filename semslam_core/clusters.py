@@ -1,8 +1,8 @@
 """Clusters of categories (thesis 4.1.5, eq. 4.19-4.20, Fig. 4.7).
 
 Patches of the same category that are 4-connected (vertical / horizontal neighbours, not diagonal; Fig. 4.5) form a
-cluster. The connected components come from OpenCV (``cv2.connectedComponents``, connectivity 4, once per category
-present), replacing the thesis' breadcrumb walk. Clusters smaller than ``min_size``
+cluster. The connected components come from OpenCV (one ``cv2.connectedComponents`` call, connectivity 4, see
+``label_components``), replacing the thesis' breadcrumb walk. Clusters smaller than ``min_size``
 (default 2: single patches are trivial, 4.1.6) are dropped; patches with category ``-1`` (unknown, from a
 non-learning lookup) never join a cluster.
 
@@ -61,28 +61,29 @@ def label_components(category_grid: np.ndarray) -> np.ndarray:
     """(rows, cols) int32 component label per patch: 4-connected equal categories share a label, labels are
     numbered from 0 in order of first (row-major) patch; -1 where the category is -1 (unknown).
 
-    One ``cv2.connectedComponents(connectivity=4)`` call per category present (at most rows*cols tiny images)."""
+    One ``cv2.connectedComponents(connectivity=4)`` call on a (2 rows - 1) x (2 cols - 1) image: patch ``(r, c)``
+    is pixel ``(2r, 2c)``, and the pixel between two 4-neighbouring patches is set only when their categories are
+    equal, so image components are exactly the equal-category patch components."""
     g = np.asarray(category_grid)
     if g.ndim != 2 or g.size == 0:
         raise ValueError(f"category grid must be a non-empty 2-D array, got shape {g.shape}")
-    labels = np.full(g.shape, -1, dtype=np.int32)
-    offset = 0
-    for cat in np.unique(g[g >= 0]).tolist():
-        mask = (g == cat).astype(np.uint8)
-        n, lab = cv2.connectedComponents(mask, connectivity=4, ltype=cv2.CV_32S)
-        sel = lab > 0
-        labels[sel] = lab[sel] - 1 + offset
-        offset += n - 1
-    # renumber by first patch so the order does not depend on category ids
+    rows, cols = g.shape
+    valid = g >= 0
+    img = np.zeros((2 * rows - 1, 2 * cols - 1), dtype=np.uint8)
+    img[::2, ::2] = valid
+    img[::2, 1::2] = (g[:, :-1] == g[:, 1:]) & valid[:, :-1]
+    img[1::2, ::2] = (g[:-1, :] == g[1:, :]) & valid[:-1, :]
+    _, lab = cv2.connectedComponents(img, connectivity=4, ltype=cv2.CV_32S)
+    labels = lab[::2, ::2] - 1  # background (unknown patches) -> -1
+    # renumber by first patch so the order is defined here, not by the labelling algorithm
     flat = labels.ravel()
-    valid = flat >= 0
-    if valid.any():
-        _, first = np.unique(flat[valid], return_index=True)
-        order = np.argsort(np.flatnonzero(valid)[first], kind="stable")
-        remap = np.empty(len(order), dtype=np.int32)
-        remap[order] = np.arange(len(order), dtype=np.int32)
-        flat[valid] = remap[flat[valid]]
-    return labels
+    ok = flat >= 0
+    if ok.any():
+        _, first, inverse = np.unique(flat[ok], return_index=True, return_inverse=True)
+        rank = np.empty(len(first), dtype=np.int32)
+        rank[np.argsort(first, kind="stable")] = np.arange(len(first), dtype=np.int32)
+        flat[ok] = rank[inverse]
+    return np.ascontiguousarray(labels, dtype=np.int32)
 
 
 def find_clusters(category_grid: np.ndarray, min_size: int = 2) -> list[Cluster]:

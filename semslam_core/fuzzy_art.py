@@ -22,6 +22,7 @@ State (weights, member counts, parameters) round-trips exactly through a plain J
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial.distance import cdist
 
 STATE_VERSION = 1
 
@@ -120,29 +121,31 @@ class FuzzyART:
             return out
         # |I| = dim under complement coding; summed per input so that rounding in x + (1 - x) cannot make an
         # input fail the vigilance test against its own copy (matters at rho = 1)
-        need = self.vigilance * coded.sum(axis=1)
+        norm = coded.sum(axis=1)
+        need = self.vigilance * norm
         n0 = self._n
         while self._w.shape[0] < n0 + p:
             self._grow()
         # score[i, j] = T_j for signature i, or -1 where category j fails the vigilance test
         score = np.full((p, n0 + p), -1.0, dtype=np.float64)
         if n0:
-            m = np.minimum(coded[:, None, :], self._w[None, :n0, :]).sum(axis=2)
+            m = self._match(coded, norm)
             score[:, :n0] = np.where(m >= need[:, None], m / (self.alpha + self._wsum[:n0]), -1.0)
         beta = self.beta
+        weights, wsum, counts = self._w, self._wsum, self._counts  # capacity reserved above: no regrowth below
         for i in range(p):
             n = self._n
-            j = int(np.argmax(score[i, :n])) if n else -1
+            j = int(score[i, :n].argmax()) if n else -1
             if j >= 0 and score[i, j] >= 0.0:
-                w = self._w[j]
+                w = weights[j]
                 new_w = np.minimum(w, coded[i])
                 if beta != 1.0:
                     new_w = beta * new_w + (1.0 - beta) * w
-                self._counts[j] += 1
-                changed = bool((new_w != w).any())
+                counts[j] += 1
+                changed = not np.array_equal(new_w, w)
                 if changed:
-                    self._w[j] = new_w
-                    self._wsum[j] = new_w.sum()
+                    weights[j] = new_w
+                    wsum[j] = new_w.sum()
             else:
                 j = self._new_category(coded[i])
                 changed = True
@@ -160,13 +163,23 @@ class FuzzyART:
         if n == 0 or len(x) == 0:
             return np.full(len(x), -1, dtype=np.int64)
         coded = self.complement_code(x)
-        w = self._w[:n]
-        match = np.minimum(coded[:, None, :], w[None, :, :]).sum(axis=2)  # (p, n)
+        norm = coded.sum(axis=1)
+        match = self._match(coded, norm)  # (p, n)
         choice = match / (self.alpha + self._wsum[:n])[None, :]
-        choice[match < (self.vigilance * coded.sum(axis=1))[:, None]] = -1.0
+        choice[match < (self.vigilance * norm)[:, None]] = -1.0
         best = np.argmax(choice, axis=1)
         ok = choice[np.arange(len(x)), best] >= 0.0
         return np.where(ok, best, -1).astype(np.int64)
+
+    def _match(self, coded: np.ndarray, norm: np.ndarray) -> np.ndarray:
+        """(p, n) ``|I ^ w_j|`` of complement-coded inputs against every category.
+
+        ``sum_k min(a_k, b_k) = (|a| + |b| - sum_k |a_k - b_k|) / 2``, with the L1 distances from
+        ``scipy.spatial.distance.cdist`` (no (p, n, 2d) temporary); clipped to ``[0, min(|I|, |w|)]``."""
+        n = self._n
+        l1 = cdist(coded, self._w[:n], "cityblock")
+        m = (norm[:, None] + self._wsum[None, :n] - l1) * 0.5
+        return np.minimum(np.maximum(m, 0.0), np.minimum(norm[:, None], self._wsum[None, :n]))
 
     # ---- state -----------------------------------------------------------------------------------
     def to_state(self) -> dict:

@@ -85,23 +85,26 @@ class PatchMemory:
         valid = cats >= 0
         if not valid.any():
             return []
-        self._ensure(int(cats[valid].max()) + 1, sig.shape[1])
-        np.add.at(self._sums, cats[valid], sig[valid])
-        np.add.at(self._counts, cats[valid], 1)
+        cv, sv, idx = cats[valid], sig[valid], np.flatnonzero(valid)
+        self._ensure(int(cv.max()) + 1, sig.shape[1])
+        np.add.at(self._sums, cv, sv)
+        np.add.at(self._counts, cv, 1)
+        means = self._sums[cv] / self._counts[cv][:, None]
+        dist = np.sqrt(((sv - means) ** 2).sum(axis=1))  # each member against its own category's mean
+        order = np.lexsort((dist, cv))  # by category, then distance
+        cs = cv[order]
+        heads = order[np.r_[True, cs[1:] != cs[:-1]]]  # the closest member of each category present
         changed: list[int] = []
-        for c in np.unique(cats[valid]).tolist():
+        for h in heads.tolist():
+            c = int(cv[h])
             if used is not None and c not in used:
                 continue
-            mean = self._sums[c] / self._counts[c]
-            members = np.flatnonzero(cats == c)
-            d = np.linalg.norm(sig[members] - mean, axis=1)
-            best = int(np.argmin(d))
             rec = self._records.get(c)
             if rec is not None:
-                rec.distance = float(np.linalg.norm(rec.signature - mean))
-            if rec is None or d[best] < rec.distance:
-                m = members[best]
-                self._records[c] = PatchRecord(c, sig[m].copy(), np.array(pix[m], copy=True), float(d[best]), source)
+                rec.distance = float(np.sqrt(((rec.signature - means[h]) ** 2).sum()))
+            if rec is None or dist[h] < rec.distance:
+                m = idx[h]
+                self._records[c] = PatchRecord(c, sig[m].copy(), np.array(pix[m], copy=True), float(dist[h]), source)
                 changed.append(c)
         return changed
 
