@@ -107,7 +107,11 @@ class Daemon:
         if self.store is None:
             from storage import open_map_store
 
-            self.store = open_map_store(s.storage.database_url)
+            self.store = open_map_store(
+                s.storage.database_url,
+                keep_last_frames=getattr(s.storage, "keep_last_frames", None),
+                busy_timeout_s=getattr(s.storage, "busy_timeout_s", 30.0),
+            )
             log.info("map store: %s", s.storage.database_url)
         if self.processor is None:
             from service.mapper import Mapper
