@@ -11,6 +11,9 @@
 
 ``SemanticPipeline.describe_frame`` runs the stages up to the semantic descriptor (with per-stage timings);
 ``SemanticPipeline.step`` also runs the location resolver and the patch memory held by the pipeline.
+
+A ``SemanticPipeline`` holds learning state (ART network, resolver reference, patch memory) and is not
+thread-safe: callers serialise access (the mapper holds a lock). ``patch_signatures`` itself is thread-safe.
 """
 
 from __future__ import annotations
@@ -41,6 +44,14 @@ class CoreConfig:
     quadrant_weight: float = 1.0
     relationship_weight: float = 1.0
     min_cluster_size: int = 2
+
+    def __post_init__(self) -> None:
+        if int(self.min_cluster_size) < 1:
+            raise ValueError(f"min_cluster_size must be >= 1, got {self.min_cluster_size}")
+        self.make_art()  # validates vigilance / alpha / beta
+        self.make_fis()  # validates the rule weights
+        if not 0.0 <= self.place_threshold <= 10.0:
+            raise ValueError(f"place_threshold must lie in [0, 10], got {self.place_threshold}")
 
     def make_fis(self) -> SimilarityFIS:
         return SimilarityFIS(self.size_weight, self.quadrant_weight, self.relationship_weight)

@@ -84,6 +84,9 @@ def test_any_frame_size_grey_bgr_uint16_and_clear_errors():
         pipe.describe_frame(np.zeros((15, 30), np.uint8))
     with pytest.raises(ValueError):
         pipe.describe_frame(np.zeros((480, 640), np.float64))
+    for bad in ({"vigilance": 1.5}, {"size_weight": 2.0}, {"min_cluster_size": 0}, {"place_threshold": -1.0}):
+        with pytest.raises(ValueError):
+            CoreConfig(**bad)
     custom = SemanticPipeline(CoreConfig(grid=PatchGrid(cols=4, rows=3)))
     assert custom.describe_frame(small).category_grid.shape == (3, 4)
 
