@@ -17,7 +17,8 @@ DEFAULT_FOV_DEG = 70.0
 
 def _cast_walls(world: World, px: float, py: float, rdx: np.ndarray, rdy: np.ndarray):
     """DDA (Amanatides & Woo) for every ray: returns perpendicular distance, side (0: x face, 1: y face),
-    the hit coordinate along the face in 0..1, and the area id of the last free cell the ray crossed."""
+    the hit coordinate along the face in 0..1, the area id of the last free cell the ray crossed, and the hit
+    solid cell (x, y)."""
     amap = world.area_map
     h, w = amap.shape
     n = rdx.shape[0]
@@ -57,7 +58,28 @@ def _cast_walls(world: World, px: float, py: float, rdx: np.ndarray, rdy: np.nda
     along = np.where(side == 0, py + perp * rdy, px + perp * rdx)
     u = along - np.floor(along)
     u = np.where(((side == 0) & (rdx > 0)) | ((side == 1) & (rdy < 0)), 1.0 - u, u)
-    return perp, side, u, last_area
+    return perp, side, u, last_area, mx, my
+
+
+def _paint_decals(world, rgb, is_wall, z, dist, f, side, rdx, rdy, hit_x, hit_y, u_wall) -> None:
+    """Overwrite the wall pixels that fall inside the decal of the face they show (in place)."""
+    h, w = world.area_map.shape
+    face = np.where(side == 0, np.where(rdx > 0, 0, 1), np.where(rdy > 0, 2, 3))
+    cx, cy = np.clip(hit_x, 0, w - 1), np.clip(hit_y, 0, h - 1)
+    did = world.decal_id[cy, cx, face].astype(np.intp)  # (W,)
+    if (did < 0).all():
+        return
+    u0, u1, z0, z1 = world.decal_rect[cy, cx, face].T  # (W,) each
+    inside = is_wall & (did >= 0)[None, :] & ((u_wall >= u0) & (u_wall < u1))[None, :] & (z >= z0) & (z < z1)
+    if not inside.any():
+        return
+    rows, cols = np.nonzero(inside)
+    d = world.decals.shape[2]
+    du = ((u_wall[cols] - u0[cols]) / (u1[cols] - u0[cols]) * d).astype(np.intp).clip(0, d - 1)
+    dv = ((z1[cols] - z[rows, cols]) / (z1[cols] - z0[cols]) * d).astype(np.intp).clip(0, d - 1)
+    footprint = d * dist[rows, cols] / (f * (u1[cols] - u0[cols]))
+    level = np.clip(np.floor(np.log2(np.maximum(footprint, 1.0))), 0, world.decals.shape[1] - 1).astype(np.intp)
+    rgb[rows, cols] = world.decals[did[cols], level, dv, du]
 
 
 def render(
@@ -96,7 +118,7 @@ def render_view(
     camx = (np.arange(width) + 0.5 - width / 2.0) / f
     rdx = fx + rx * camx
     rdy = fy + ry * camx
-    perp, side, u_wall, wall_area = _cast_walls(world, x, y, rdx, rdy)
+    perp, side, u_wall, wall_area, hit_x, hit_y = _cast_walls(world, x, y, rdx, rdy)
 
     wh, ch = world.wall_height, world.camera_height
     horizon = height / 2.0
@@ -128,6 +150,8 @@ def render_view(
     ui = np.minimum((u * T).astype(np.intp), T - 1)
     vi = np.minimum((v * T).astype(np.intp), T - 1)
     rgb = world.textures[tex_id, level, vi, ui]  # (H, W, 3)
+    if world.decals is not None:
+        _paint_decals(world, rgb, is_wall, z, dist, f, side, rdx, rdy, hit_x, hit_y, u_wall)
 
     shade = 0.3 + 0.7 * np.exp(-dist / 9.0)
     shade = np.where(is_wall & (side[None, :] == 1), shade * 0.82, shade)

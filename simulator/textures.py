@@ -175,3 +175,55 @@ def mip_levels(tex: np.ndarray, levels: int) -> np.ndarray:
         small = tex.reshape(T // b, b, T // b, b, 3).mean(axis=(1, 3))
         out.append(np.repeat(np.repeat(small, b, axis=0), b, axis=1))
     return np.stack(out).astype(np.float32)
+
+
+D = 64  #: texels per decal side
+
+
+def decal(rng: np.random.Generator) -> np.ndarray:
+    """A small unique wall fixture (framed picture, sign with text bars, notice board, extinguisher box,
+    clock): ``(D, D, 3)``. Decals are what makes one spot of a corridor differ from the next."""
+    y, x = np.mgrid[0:D, 0:D]
+    kind = int(rng.integers(5))
+    if kind == 0:  # framed picture: coloured blobs in a dark or golden frame
+        pal = rng.uniform(0.05, 1.0, (3, 3)).astype(np.float32)
+        lvl = np.minimum((periodic_noise(rng, D, scale=6.0) * 3).astype(int), 2)
+        img = pal[lvl]
+        border = (x < 5) | (x >= D - 5) | (y < 5) | (y >= D - 5)
+        img[border] = (0.1, 0.08, 0.05) if rng.random() < 0.5 else (0.75, 0.6, 0.2)
+    elif kind == 1:  # sign: saturated background, white text bars
+        img = np.broadcast_to(rng.uniform(0.0, 0.8, 3).astype(np.float32), (D, D, 3)).copy()
+        for row in range(int(rng.integers(2, 5))):
+            y0 = 10 + row * 13
+            x1 = int(rng.integers(20, D - 8))
+            img[(y >= y0) & (y < y0 + 6) & (x >= 8) & (x < x1)] = 0.97
+    elif kind == 2:  # notice board: cork with pinned papers
+        img = noise(rng, base=(0.62, 0.45, 0.28), contrast=0.5, scale=1.0)[:D, :D].copy()
+        for _ in range(int(rng.integers(3, 7))):
+            x0, y0 = rng.integers(2, D - 20, 2)
+            w, h = rng.integers(10, 22, 2)
+            img[(x >= x0) & (x < x0 + w) & (y >= y0) & (y < y0 + h)] = rng.uniform(0.8, 1.0, 3)
+    elif kind == 3:  # extinguisher cabinet: red box, white label
+        img = np.broadcast_to(np.float32([0.75, 0.08, 0.06]), (D, D, 3)).copy()
+        img[(x >= 16) & (x < 48) & (y >= 36) & (y < 50)] = 0.95
+        img[(x < 3) | (x >= D - 3) | (y < 3) | (y >= D - 3)] = 0.2
+    else:  # clock: white face, dark rim and hands
+        r = np.hypot(x - D / 2 + 0.5, y - D / 2 + 0.5)
+        img = np.full((D, D, 3), 0.9, np.float32)
+        img[r > D / 2 - 6] = 0.15
+        a = rng.uniform(0, 2 * np.pi)
+        for ang, length in ((a, 22), (a * 7.3, 15)):
+            t = (x - D / 2) * np.cos(ang) + (y - D / 2) * np.sin(ang)
+            n = np.abs(-(x - D / 2) * np.sin(ang) + (y - D / 2) * np.cos(ang))
+            img[(n < 1.8) & (t > 0) & (t < length)] = 0.05
+    return np.clip(img, 0, 1).astype(np.float32)
+
+
+def decal_mips(img: np.ndarray, levels: int) -> np.ndarray:
+    """``(levels, D, D, 3)`` box-filtered levels of a decal (as ``mip_levels``)."""
+    out = [img]
+    for k in range(1, levels):
+        b = 2**k
+        small = img.reshape(D // b, b, D // b, b, 3).mean(axis=(1, 3))
+        out.append(np.repeat(np.repeat(small, b, axis=0), b, axis=1))
+    return np.stack(out).astype(np.float32)

@@ -27,6 +27,8 @@ from simulator import textures as tx
 WALL_HEIGHT = 2.0  #: metres
 CAMERA_HEIGHT = 1.0  #: metres (the horizon is the image's middle row)
 MIP_LEVELS = 5
+DECAL_PROBABILITY = 0.3  #: chance that a wall face (one cell wide) carries a decal
+N_DECALS = 48  #: distinct decal images per world
 
 
 @dataclass(frozen=True)
@@ -75,6 +77,9 @@ class World:
     floor_tex: np.ndarray
     ceil_tex: np.ndarray
     wall_repeats: np.ndarray  # (n_areas,) float32
+    decals: np.ndarray | None = None  # (n_decals, MIP_LEVELS, D, D, 3) float32
+    decal_id: np.ndarray | None = None  # (H, W, 4) int16 per solid cell face (-x, +x, -y, +y side): decal or -1
+    decal_rect: np.ndarray | None = None  # (H, W, 4, 4) float32 (u0, u1, z0, z1): face coordinate, height (m)
     wall_height: float = WALL_HEIGHT
     camera_height: float = CAMERA_HEIGHT
     meta: dict = field(default_factory=dict)
@@ -113,6 +118,7 @@ def build_world(seed: int = 0) -> World:
     wall = np.array([add(a.wall) for a in AREAS])
     floor = np.array([add(a.floor) for a in AREAS])
     ceil = np.array([add(a.ceiling) for a in AREAS])
+    decals, decal_id, decal_rect = _place_decals(area_map, rng)
     return World(
         seed=seed,
         area_map=area_map,
@@ -122,4 +128,32 @@ def build_world(seed: int = 0) -> World:
         floor_tex=floor,
         ceil_tex=ceil,
         wall_repeats=np.array([a.wall_repeats for a in AREAS], dtype=np.float32),
+        decals=decals,
+        decal_id=decal_id,
+        decal_rect=decal_rect,
     )
+
+
+def _place_decals(area_map: np.ndarray, rng: np.random.Generator):
+    """Scatter decals over the wall faces that border free space (one per face at most), so that places along a
+    corridor are not exact repeats of each other. Face index: 0 is the face towards -x (hit by rays going +x),
+    1 towards +x, 2 towards -y, 3 towards +y."""
+    h, w = area_map.shape
+    decals = np.stack([tx.decal_mips(tx.decal(rng), MIP_LEVELS) for _ in range(N_DECALS)])
+    decal_id = np.full((h, w, 4), -1, dtype=np.int16)
+    rect = np.zeros((h, w, 4, 4), dtype=np.float32)
+    solid = area_map < 0
+    free = np.pad(~solid, 1, constant_values=False)
+    # neighbour of each solid cell on the side each face looks at: -x, +x, -y, +y
+    looks = np.stack([free[1:-1, :-2], free[1:-1, 2:], free[:-2, 1:-1], free[2:, 1:-1]], axis=-1)
+    looks_free = looks & solid[..., None]
+    draw = rng.random(looks_free.shape) < DECAL_PROBABILITY
+    faces = looks_free & draw
+    n = int(faces.sum())
+    decal_id[faces] = rng.integers(0, N_DECALS, n)
+    width = rng.uniform(0.25, 0.6, n)
+    height = rng.uniform(0.25, 0.6, n)
+    uc = rng.uniform(width / 2 + 0.05, 1 - width / 2 - 0.05)
+    zc = rng.uniform(1.0, 1.6, n)
+    rect[faces] = np.column_stack([uc - width / 2, uc + width / 2, zc - height / 2, zc + height / 2])
+    return decals, decal_id, rect

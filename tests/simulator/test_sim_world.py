@@ -113,13 +113,15 @@ def test_dda_agrees_with_brute_force_marching():
         px, py = cx + rng.uniform(0.1, 0.9), cy + rng.uniform(0.1, 0.9)
         ang = rng.uniform(-np.pi, np.pi, 24)
         rdx, rdy = np.cos(ang), np.sin(ang)
-        perp, _side, _u, last_area = _cast_walls(world, px, py, rdx, rdy)
+        perp, _side, _u, last_area, hit_x, hit_y = _cast_walls(world, px, py, rdx, rdy)
         for k in range(len(ang)):
             s = np.arange(0.0, 60.0, 1e-3)
             cells = world.area_at(px + s * rdx[k], py + s * rdy[k])
             first = np.argmax(cells < 0)
             assert perp[k] == pytest.approx(s[first], abs=2e-3)  # unit rays: perpendicular = euclidean
             assert last_area[k] == cells[first - 1]
+            end = s[first] + 1e-3
+            assert (hit_x[k], hit_y[k]) == (int(np.floor(px + end * rdx[k])), int(np.floor(py + end * rdy[k])))
 
 
 def test_render_shape_type_and_errors():
@@ -170,3 +172,30 @@ def test_view_area_is_what_the_camera_sees(small_run):
     pos, seen = area_changes(t), area_changes(small_run.view_area)
     lead = [pos[k] - seen[np.argmin(np.abs(seen - pos[k]))] for k in range(len(pos))]
     assert np.median(lead) >= 0
+
+
+def test_decals_on_a_third_of_the_faces_and_rendered_where_placed():
+    """Wall textures repeat every metre; decals (unique fixtures) on ~30% of the faces that border free space
+    make one spot of a corridor differ from the next. A camera facing a decorated face sees its decal there."""
+    import dataclasses
+
+    world = build_world(0)
+    solid = world.area_map < 0
+    free = np.pad(~solid, 1)
+    borders = np.stack([free[1:-1, :-2], free[1:-1, 2:], free[:-2, 1:-1], free[2:, 1:-1]], axis=-1) & solid[..., None]
+    frac = (world.decal_id[borders] >= 0).mean()
+    assert 0.2 < frac < 0.4 and (world.decal_id[~borders] < 0).all()
+    # a decorated west face (face 0) of a wall cell whose west neighbour is free space
+    ys, xs = np.nonzero((world.decal_id[..., 0] >= 0) & borders[..., 0])
+    cy, cx = int(ys[0]), int(xs[0])
+    u0, u1, z0, z1 = world.decal_rect[cy, cx, 0]
+    cam_y = cy + 1 - (u0 + u1) / 2  # u runs along -y on a face hit by rays going +x
+    pose = (cx - 0.6, float(cam_y), 0.0)  # 0.6 m in front, facing +x
+    with_decal = render(world, *pose, size=(160, 120)).astype(float)
+    without = render(dataclasses.replace(world, decals=None), *pose, size=(160, 120)).astype(float)
+    changed = np.abs(with_decal - without).sum(axis=2) > 30
+    assert changed.mean() > 0.02  # the decal covers part of the view
+    rows = np.nonzero(changed.any(axis=1))[0]
+    f = 80 / np.tan(np.radians(35))
+    # its height on the wall maps to the expected image rows (horizon at row 60, camera at 1 m)
+    assert abs(rows.min() - (60 - (z1 - 1.0) * f / 0.6)) < 4 and abs(rows.max() - (60 - (z0 - 1.0) * f / 0.6)) < 4
