@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/bench_core.py                 # 640x480 and 160x120, simulator frames
     .venv/bin/python benchmarks/bench_core.py --frames 300 --sizes 640x480
+    .venv/bin/python benchmarks/bench_core.py --sequence ../shared/datasets/corridor/sequence.txt   # real frames
 
 Frames come from the procedural indoor simulator (rendered before timing, not timed). One thread: OpenCV and the
 BLAS libraries are limited to 1 thread before numpy is imported. Per stage it prints the median and the minimum CPU
@@ -110,16 +111,29 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, default=200, help="frames per size (default 200)")
     ap.add_argument("--sizes", default="640x480,160x120", help="comma-separated WxH list")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--sequence", help="a sequence.txt (one image path per line, relative to it) instead of the "
+                    "simulator; frames at their own size, up to --frames of them")
     args = ap.parse_args(argv)
     grid = PatchGrid()
     print(f"semslam_core bench: {args.frames} simulator frames per size, grid {grid.cols}x{grid.rows}, "
           f"cv2 threads {cv2.getNumThreads()}, numpy {np.__version__}, OpenCV {cv2.__version__}, "
           f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
-    for spec in args.sizes.split(","):
-        w, h = (int(v) for v in spec.lower().split("x"))
-        frames = sim_frames(args.frames, (w, h), args.seed)
+    if args.sequence:
+        seq = Path(args.sequence)
+        paths = [seq.parent / ln.strip() for ln in seq.read_text().splitlines() if ln.strip()][: args.frames]
+        frames = [cv2.imread(str(p), cv2.IMREAD_UNCHANGED) for p in paths]
+        if any(f is None for f in frames):
+            print(f"could not read {sum(f is None for f in frames)} of {len(frames)} images", file=sys.stderr)
+            return 1
+        runs = [(f"{seq.parent.name} ({frames[0].shape[1]}x{frames[0].shape[0]})", frames)]
+    else:
+        runs = []
+        for spec in args.sizes.split(","):
+            w, h = (int(v) for v in spec.lower().split("x"))
+            runs.append((f"{w}x{h}", sim_frames(args.frames, (w, h), args.seed)))
+    for label, frames in runs:
         t, art, places, kept = bench(frames, grid)
-        print(f"\n{w}x{h}: ms per frame (median over {len(frames)} frames)")
+        print(f"\n{label}: ms per frame (median over {len(frames)} frames)")
         print(f"  {'stage':28s} {'cpu':>8s} {'cpu min':>8s} {'wall':>8s}")
         for name in t.cpu:
             cpu, wall = t.cpu[name], t.wall[name]
