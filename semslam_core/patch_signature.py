@@ -118,20 +118,21 @@ def _patch_means(image: np.ndarray, grid: PatchGrid) -> np.ndarray:
 
 
 class _Workspace(threading.local):
-    """Per-thread scratch buffers keyed by (name, shape, dtype): every full-frame intermediate is written into a
-    buffer kept from the previous frame (``dst=``), which avoids allocating and page-faulting ~20 MB per frame."""
+    """Per-thread scratch buffers: every full-frame intermediate is written into a buffer kept from the previous
+    frame (``dst=``), which avoids allocating and page-faulting ~16 MB per 640x480 frame. A buffer is a flat array per
+    (name, dtype) that grows to the largest request and is handed out as a contiguous view of the asked shape."""
 
     def __init__(self) -> None:
-        self.buffers: dict[tuple, np.ndarray] = {}
+        self.buffers: dict[tuple[str, str], np.ndarray] = {}
 
     def get(self, name: str, shape: tuple[int, ...], dtype) -> np.ndarray:
-        key = (name, tuple(shape), np.dtype(dtype).str)
+        dt = np.dtype(dtype)
+        key = (name, dt.str)
+        size = math.prod(shape)
         buf = self.buffers.get(key)
-        if buf is None:
-            if len(self.buffers) > 256:  # many frame sizes in one thread: start over
-                self.buffers.clear()
-            buf = self.buffers[key] = np.empty(shape, dtype=dtype)
-        return buf
+        if buf is None or buf.size < size:
+            buf = self.buffers[key] = np.empty(size, dtype=dt)
+        return buf[:size].reshape(shape)
 
 
 _WS = _Workspace()
@@ -146,15 +147,15 @@ def _coarseness_low_bits(grey: np.ndarray) -> np.ndarray:
     padded = ws.get("pad", (h + 2 * pad, w + 2 * pad), np.uint8)
     s = cv2.copyMakeBorder(g, pad, pad, pad, pad, cv2.BORDER_REFLECT, dst=padded)
     code = ws.get("code", (h, w), np.float32)
-    c = ws.get("c", (h, w), np.float32)
+    c = ws.get("ev", (h, w), np.float32)  # free at k <= 4 (uint16 there) and after the max at k = 5
     side = 1
     for k in TAMURA_K:
         d = side
         # k <= 4: window sums <= 256 * 255 fit uint16 exactly (half the memory traffic); k = 5 in float32
         depth, dt = (cv2.CV_16U, np.uint16) if k <= 4 else (cv2.CV_32F, np.float32)
         hp, wp = s.shape
-        t = cv2.add(s[:, :-d], s[:, d:], dst=ws.get(f"sc{k}", (hp, wp - d), dt), dtype=depth)
-        s = cv2.add(t[:-d, :], t[d:, :], dst=ws.get(f"sr{k}", (hp - d, wp - d), dt), dtype=depth)
+        t = cv2.add(s[:, :-d], s[:, d:], dst=ws.get("sum_a", (hp, wp - d), dt), dtype=depth)
+        s = cv2.add(t[:-d, :], t[d:, :], dst=ws.get("sum_b", (hp - d, wp - d), dt), dtype=depth)
         # s[i, j] = sum of the padded frame over rows [i, i + 2^k) and columns [j, j + 2^k)
         side = 2 * d
         half = d
@@ -211,11 +212,11 @@ def contrast(grey: np.ndarray, grid: PatchGrid) -> np.ndarray:
     src = _crop(grey, grid)
     h, w = src.shape
     ws = _WS
-    x = ws.get("cx", (h, w), np.float32)
+    x = ws.get("dg", (h, w), np.float32)  # the directionality buffers: the two features run one after the other
     np.copyto(x, src, casting="unsafe")
     size = (grid.cols, grid.rows)
     mean = cv2.resize(x, size, interpolation=cv2.INTER_AREA)
-    m_full = cv2.resize(mean, (w, h), dst=ws.get("cm", (h, w), np.float32), interpolation=cv2.INTER_NEAREST)
+    m_full = cv2.resize(mean, (w, h), dst=ws.get("dh", (h, w), np.float32), interpolation=cv2.INTER_NEAREST)
     d2 = cv2.subtract(x, m_full, dst=x)
     d2 = cv2.multiply(d2, d2, dst=d2)
     mu2 = cv2.resize(d2, size, interpolation=cv2.INTER_AREA).astype(np.float64).reshape(-1)
