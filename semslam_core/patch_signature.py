@@ -331,13 +331,18 @@ def hsv_means(frame: np.ndarray, grid: PatchGrid) -> np.ndarray:
     bgr = to_bgr_uint8(frame)
     ph, pw = grid.patch_shape(bgr.shape)
     hsv = cv2.cvtColor(np.ascontiguousarray(bgr[: ph * grid.rows, : pw * grid.cols]), cv2.COLOR_BGR2HSV)
-    hue = hsv[:, :, 0].astype(np.float32) * np.float32(math.pi / 90.0)  # 0..179 -> 0..2 pi
-    cos_m = _patch_means(np.cos(hue), grid)
-    sin_m = _patch_means(np.sin(hue), grid)
+    hue = np.ascontiguousarray(hsv[:, :, 0])
+    cos_m = _patch_means(cv2.LUT(hue, _HUE_COS), grid)  # hue 0..179 is 2 degrees per step
+    sin_m = _patch_means(cv2.LUT(hue, _HUE_SIN), grid)
     h = np.mod(np.arctan2(sin_m, cos_m), 2 * math.pi) / (2 * math.pi)
-    s = _patch_means(hsv[:, :, 1], grid) / 255.0
-    v = _patch_means(hsv[:, :, 2], grid) / 255.0
+    sv = cv2.resize(hsv[:, :, 1:].astype(np.float32), (grid.cols, grid.rows), interpolation=cv2.INTER_AREA)
+    s = sv[:, :, 0].astype(np.float64).reshape(-1) / 255.0
+    v = sv[:, :, 1].astype(np.float64).reshape(-1) / 255.0
     return np.clip(np.stack([h, s, v], axis=1), 0.0, 1.0)
+
+
+_HUE_COS = np.cos(np.arange(256, dtype=np.float64) * math.pi / 90.0).astype(np.float32)
+_HUE_SIN = np.sin(np.arange(256, dtype=np.float64) * math.pi / 90.0).astype(np.float32)
 
 
 def haar_energies(grey: np.ndarray, grid: PatchGrid, levels: int = 2) -> np.ndarray:
