@@ -1,0 +1,59 @@
+"""The thesis pipeline and revisit detection on the simulated tour, against the simulator's ground truth.
+
+Issue 7's targets: the location resolver starts a new place within 3 frames of each area change and makes at most
+1 spurious place per 100 frames; revisit detection finds the loop.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from simulator import area_changes, build_world, iter_frames, make_tour, view_fractions
+
+pipeline = pytest.importorskip("semslam_core.pipeline")
+
+FRAMES, SIZE, SEED = 400, (320, 240), 0
+TOLERANCE = 3  # frames
+
+
+def segmentation_scores(new_place_frames: np.ndarray, changes: np.ndarray, n_frames: int) -> dict:
+    """Area changes with a new place within ``TOLERANCE`` frames, and new places (after frame 0) with no area
+    change within ``TOLERANCE`` frames (spurious), per 100 frames."""
+    new = np.asarray(new_place_frames)
+    new = new[new > 0]
+    hit = np.array([(np.abs(new - c) <= TOLERANCE).any() for c in changes]) if len(new) else np.zeros(len(changes))
+    spurious = np.array([not (np.abs(changes - n) <= TOLERANCE).any() for n in new], dtype=bool)
+    return {"changes": len(changes), "detected": int(hit.sum()), "places": len(new) + 1,
+            "spurious": int(spurious.sum()), "spurious_per_100": 100.0 * spurious.sum() / n_frames}
+
+
+def test_segmentation_scores_on_a_known_case():
+    s = segmentation_scores(np.array([0, 10, 31, 50]), np.array([12, 30, 70]), 100)
+    assert (s["detected"], s["spurious"], s["places"]) == (2, 1, 4) and s["spurious_per_100"] == 1.0
+
+
+@pytest.fixture(scope="module")
+def resolved():
+    """The simulated tour through ``SemanticPipeline.step`` (thesis defaults: 8x5 grid, Tamura, rho 0.885,
+    threshold 5.0): frames where a new place starts, plus the tour's truth."""
+    p = pipeline.SemanticPipeline(pipeline.CoreConfig())
+    new = [i for i, img, _tour, _world in iter_frames(SEED, FRAMES, SIZE) if p.step(img).decision.new_place]
+    world = build_world(SEED)
+    tour = make_tour(world, FRAMES, SEED)
+    view_area = view_fractions(world, tour).argmax(axis=1)
+    return np.array(new), tour, view_area
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=False, reason=(
+    "measured (seed 0, 400 frames, 320x240, thesis defaults): the resolver's layout-only comparison (cluster size, "
+    "quadrant, relations; not which categories) barely reacts to area changes: see the printed figures"))
+def test_resolver_starts_a_place_at_each_area_change(resolved):
+    new, tour, view_area = resolved
+    by_position = segmentation_scores(new, area_changes(tour), len(tour))
+    by_view = segmentation_scores(new, area_changes(view_area), len(tour))
+    print(f"\nresolver vs camera area: {by_position}\nresolver vs view area:   {by_view}")
+    best = max((by_position, by_view), key=lambda s: s["detected"])
+    assert best["detected"] == best["changes"], best
+    assert best["spurious_per_100"] <= 1.0, best
