@@ -1,9 +1,12 @@
 """Patch signatures (thesis 4.1.3): Tamura coarseness, contrast and directionality per patch, scaled to [0, 1].
 
-Everything is computed for the whole frame at once (box filters / Prewitt over the frame, then per-patch
-reductions by reshape or ``np.bincount``); nothing loops over pixels in Python. Neighbourhoods of pixels near a
-patch edge therefore see the neighbouring patch's pixels (the thesis ran Tamura.m on each patch separately); the
-frame border is reflected.
+Everything is computed for the whole frame at once with OpenCV (window sums, Prewitt filters, phase), followed by
+per-patch reductions (block means by ``cv2.resize`` INTER_AREA, per-patch histograms by one ``cv2.calcHist`` over
+``patch * 32 + bin`` keys). Nothing loops over pixels in Python. Neighbourhoods of pixels near a patch edge
+therefore see the neighbouring patch's pixels (the thesis ran Tamura.m on each patch separately), and the frame
+border is reflected. The grey image is uint8: BGR is converted by OpenCV and uint16 is scaled by 255/65535 and
+rounded. ``tests/core/test_core_tamura_reference.py`` checks the fast path against a plain implementation of the
+equations.
 
 Where the thesis text is garbled, Tamura, Mori & Yamawaki (1978) is followed:
 
@@ -33,8 +36,8 @@ means the same texture across a long run and across restarts.
 
 Optional extra channels (off by default; thesis 8.3 says three texture features are not enough), by name:
 
-* ``"hsv"``: per patch, circular mean hue / 180 degrees (OpenCV hue 0..179 wraps), mean saturation / 255, mean
-  value / 255 (3 values).
+* ``"hsv"``: per patch, the circular mean hue as a fraction of the colour circle (OpenCV hue 0..179, 2 degrees per
+  step, wraps), mean saturation / 255 and mean value / 255 (3 values).
 * ``"wavelet"``: 2-level Haar decomposition (Liu et al. 2007, thesis 2.2.2) of each patch; mean absolute LH, HL, HH
   coefficients per level with ``(a + b - c - d) / 4``-style averaging, so each lies in [0, 127.5] and is scaled by
   127.5 (6 values).
