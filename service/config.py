@@ -38,9 +38,29 @@ class CoreSettings(_Section):
 
 
 class RevisitSettings(_Section):
-    """Revisit (loop-closure) detection. Fields are added by the revisit layer."""
+    """Revisit (loop-closure) detection and the mapper's keyframe policy (docs/readme/35-revisit.md has the
+    measurements behind the defaults)."""
 
     enabled: bool = True
+    keyframe_every: int = Field(1, ge=1, description="keep every n-th frame besides place starts and revisits")
+    recent_window: int = Field(20, ge=0, description="a robot's last n frames are never revisit candidates")
+    threshold: float = Field(3.0, ge=0.0, description="accumulated revisit score that declares a revisit")
+    gamma: float = Field(0.9, ge=0.0, lt=1.0, description="temporal filter: decay of the previous hypotheses")
+    max_step: int = Field(2, ge=0, le=8, description="temporal filter: keyframes a hypothesis may advance per frame")
+    retrieve_k: int = Field(20, ge=1, le=1000, description="retrieval candidates per channel")
+    verify_top: int = Field(8, ge=0, le=100, description="candidates that get the geometric check")
+    orb_features: int = Field(300, ge=0, le=5000, description="ORB keypoints per frame (0: no local features)")
+    orb_width: int = Field(320, ge=32, le=4096, description="frames are resized to this width before ORB")
+    new_word_distance: int = Field(40, ge=1, le=256, description="Hamming bits beyond which a new visual word starts")
+    max_words: int = Field(20_000, ge=1, description="visual vocabulary size cap (bounds the per-frame cost)")
+    words_weight: float = Field(1.0, ge=0.0, description="fusion weight of the visual-word channel")
+    gradient_weight: float = Field(1.0, ge=0.0, description="fusion weight of the gradient-grid channel")
+    layout_weight: float = Field(0.5, ge=0.0, description="fusion weight of the ART category layout channel")
+    semantic_weight: float = Field(0.0, ge=0.0, description="evidence weight of the thesis FIS similarity")
+    ransac_threshold: float = Field(1.0, gt=0.0, description="RANSAC reprojection threshold (original pixels)")
+    geometric_model: str = Field("fundamental", pattern="^(fundamental|homography)$")
+    cache_size: int = Field(4096, ge=16, description="keyframes whose keypoints stay in memory")
+    thumbnail_width: int = Field(160, ge=0, le=1024, description="stored JPEG thumbnail width (0: none)")
 
 
 class StorageSettings(_Section):

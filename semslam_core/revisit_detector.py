@@ -1,0 +1,193 @@
+"""Revisit (loop-closure) detection for keyframes: retrieval -> verification -> temporal filter (beyond the thesis).
+
+    frame -> ORB features -> visual words (incremental vocabulary)      retrieval_descriptor, visual_vocabulary
+          -> gradient grid; ART category layout (from the pipeline)    retrieval_descriptor
+    retrieval index: top-k per channel, fused z-scores                 retrieval_index
+    top ``verify_top`` candidates: RANSAC inliers (+ FIS similarity)   verification
+    per-robot temporal filter over keyframe hypotheses                 place_recognition
+
+Pure algorithm: rows of the index are mapped to the caller's keys (stored frame ids). Geometric verification
+needs the candidates' keypoints: kept in an LRU cache, misses go to ``loader(key)`` (the mapper reads the store).
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .fuzzy_inference import SimilarityFIS
+from .place_recognition import FilterConfig, TemporalFilter, evidence
+from .retrieval_descriptor import FeatureConfig, FeatureExtractor, Features, layout_terms
+from .retrieval_index import ChannelWeights, Query, RetrievalIndex
+from .semantic_descriptor import SemanticDescriptor
+from .verification import GeometricVerifier, GeometryConfig, semantic_similarity
+from .visual_vocabulary import VisualVocabulary
+
+
+@dataclass(frozen=True)
+class RevisitConfig:
+    features: FeatureConfig = field(default_factory=FeatureConfig)
+    geometry: GeometryConfig = field(default_factory=GeometryConfig)
+    filter: FilterConfig = field(default_factory=FilterConfig)
+    weights: ChannelWeights = field(default_factory=ChannelWeights)
+    new_word_distance: int = 40
+    max_words: int = 20_000
+    recent_window: int = 20  # frames of the same robot that are never candidates
+    retrieve_k: int = 20  # candidates per channel
+    verify_top: int = 8  # candidates that get the geometric check
+    semantic_weight: float = 0.0  # evidence from the FIS similarity: w * max(s - 5, 0) / 3.31
+    cache_size: int = 4096  # keyframes whose keypoints / descriptors stay in memory
+    exact_limit: int = 20_000  # dense channel: exact numpy up to this many rows, then HNSW
+
+
+@dataclass
+class KeyframeVectors:
+    features: Features
+    words: np.ndarray
+    gradient: np.ndarray | None
+    layout: np.ndarray | None
+    descriptor: SemanticDescriptor | None = None
+
+    def query(self) -> Query:
+        return Query(self.words if len(self.words) else None, self.gradient, self.layout)
+
+
+@dataclass
+class Candidate:
+    key: int
+    score: float  # accumulated (temporal) score for detect(), instantaneous evidence for rank()
+    fused: float  # fused retrieval z-score
+    inliers: int
+    semantic: float | None = None
+
+
+@dataclass
+class Detection:
+    candidates: list[Candidate]  # best first
+    revisit: Candidate | None  # the best candidate when its score reaches the threshold
+
+
+class RevisitDetector:
+    def __init__(self, config: RevisitConfig | None = None, vocabulary: VisualVocabulary | None = None,
+                 loader: Callable[[int], tuple[Features, np.ndarray, SemanticDescriptor | None] | None] | None = None,
+                 fis: SimilarityFIS | None = None):
+        self.config = c = config or RevisitConfig()
+        self.extractor = FeatureExtractor(c.features)
+        self.vocabulary = vocabulary or VisualVocabulary(c.new_word_distance, c.max_words)
+        cells = c.features.gradient_cells
+        self.index = RetrievalIndex(cells[0] * cells[1] * c.features.gradient_bins, c.weights,
+                                    exact_limit=c.exact_limit)
+        self.verifier = GeometricVerifier(c.geometry)
+        self.fis = fis or SimilarityFIS()
+        self.loader = loader
+        self.keys: list[int] = []
+        self._row_of: dict[int, int] = {}
+        self._cache: OrderedDict[int, tuple[Features, np.ndarray, SemanticDescriptor | None]] = OrderedDict()
+        self._filters: dict[str, TemporalFilter] = {}
+
+    def __len__(self) -> int:
+        return len(self.keys)
+
+    # ---- vectors
+    def describe(self, image: np.ndarray, category_grid: np.ndarray | None = None,
+                 descriptor: SemanticDescriptor | None = None, learn: bool = True) -> KeyframeVectors:
+        """Retrieval vectors of a frame. ``learn``: new visual words may be created (keyframes only)."""
+        feats = self.extractor.features(image)
+        words = self.vocabulary.quantize(feats.descriptors, learn=learn) if len(feats) else np.zeros(0, np.int64)
+        layout = layout_terms(category_grid) if category_grid is not None else None
+        return KeyframeVectors(feats, words, self.extractor.gradient(image), layout, descriptor)
+
+    # ---- index
+    def add(self, robot_id: str, seq: int, key: int, vectors: KeyframeVectors) -> int:
+        row = self.index.add(robot_id, seq, vectors.query())
+        self.keys.append(int(key))
+        self._row_of[int(key)] = row
+        self._remember(int(key), vectors.features, vectors.words, vectors.descriptor)
+        return row
+
+    def _remember(self, key: int, feats: Features, words: np.ndarray, descriptor: SemanticDescriptor | None) -> None:
+        self._cache[key] = (feats, words, descriptor)
+        self._cache.move_to_end(key)
+        while len(self._cache) > self.config.cache_size:
+            self._cache.popitem(last=False)
+
+    def _stored(self, key: int) -> tuple[Features, np.ndarray, SemanticDescriptor | None] | None:
+        hit = self._cache.get(key)
+        if hit is not None:
+            self._cache.move_to_end(key)
+            return hit
+        if self.loader is None:
+            return None
+        got = self.loader(key)
+        if got is not None:
+            self._remember(key, *got)
+        return got
+
+    def forget(self, key: int) -> None:
+        """The stored frame ``key`` is gone: never a candidate again."""
+        row = self._row_of.get(int(key))
+        if row is not None:
+            self.index.remove(row)
+        self._cache.pop(int(key), None)
+
+    def row_of(self, key: int) -> int | None:
+        return self._row_of.get(key)
+
+    # ---- scoring
+    def _score(self, vectors: KeyframeVectors, allowed: np.ndarray, extra_rows: np.ndarray | None):
+        c = self.config
+        got = self.index.query(vectors.query(), allowed, k=c.retrieve_k, extra_rows=extra_rows)
+        rows, fused = got.rows, got.fused.astype(np.float64)
+        inl = np.zeros(len(rows), np.int64)
+        sem = np.full(len(rows), np.nan)
+        for i in range(min(c.verify_top, len(rows))):  # a handful of candidates per frame, not the stored places
+            stored = self._stored(self.keys[int(rows[i])])
+            if stored is None:
+                continue
+            feats, words, desc = stored
+            if len(vectors.features) and len(feats):
+                inl[i] = self.verifier.inliers(vectors.features, feats, vectors.words, words)
+            if vectors.descriptor is not None and desc is not None:
+                sem[i] = semantic_similarity(desc, vectors.descriptor, self.fis)
+        e = evidence(fused, inl, c.filter)
+        if c.semantic_weight > 0:
+            e = e + c.semantic_weight * np.nan_to_num(np.maximum(sem - 5.0, 0.0) / 3.31)
+        return rows, fused, inl, sem, e
+
+    def detect(self, robot_id: str, seq: int, vectors: KeyframeVectors, k: int = 5) -> Detection:
+        """Candidates for a new frame of ``robot_id`` (its last ``recent_window`` frames excluded); advances the
+        robot's temporal filter. Does not add the frame to the index (``add`` does)."""
+        c = self.config
+        filt = self._filters.setdefault(robot_id, TemporalFilter(c.filter))
+        allowed = self.index.allowed(robot_id, seq, c.recent_window)
+        extra = [self.index.row_at(code, rank) for code, rank in filt.predicted()]
+        extra_rows = np.array([r for r in extra if r is not None], np.int64)
+        rows, fused, inl, sem, e = self._score(vectors, allowed, extra_rows)
+        if len(rows) == 0:
+            filt.reset()
+            return Detection([], None)
+        h = filt.update(rows, self.index.robot_of(rows), self.index.rank_of(rows), e)
+        return self._pack(rows, h, fused, inl, sem, k)
+
+    def rank(self, vectors: KeyframeVectors, k: int = 5, exclude_key: int | None = None) -> Detection:
+        """Read-only ranking (lookup): instantaneous evidence, no temporal filter, nothing learned or stored."""
+        allowed = self.index.allowed(None, None, 0)
+        if exclude_key is not None and exclude_key in self._row_of:
+            allowed[self._row_of[exclude_key]] = False
+        rows, fused, inl, sem, e = self._score(vectors, allowed, None)
+        if len(rows) == 0:
+            return Detection([], None)
+        return self._pack(rows, e, fused, inl, sem, k)
+
+    def _pack(self, rows, h, fused, inl, sem, k) -> Detection:
+        order = np.argsort(-h, kind="stable")[:k]
+        cands = [Candidate(self.keys[int(rows[i])], float(h[i]), float(fused[i]), int(inl[i]),
+                           None if np.isnan(sem[i]) else float(sem[i])) for i in order]
+        best = cands[0] if cands and cands[0].score >= self.config.filter.threshold else None
+        return Detection(cands, best)
+
+    def reset_robot(self, robot_id: str) -> None:
+        self._filters.pop(robot_id, None)

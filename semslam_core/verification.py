@@ -1,0 +1,89 @@
+"""Verification of revisit candidates (beyond the thesis, with the thesis' comparison as one signal).
+
+- Geometric check: ORB descriptors matched with OpenCV's brute-force Hamming matcher (Lowe ratio test), then
+  RANSAC on the fundamental matrix (``cv2.findFundamentalMat``; epipolar geometry fits a robot that moved
+  sideways); the score is the inlier count. ``findHomography`` is available as ``model="homography"``.
+- Semantic check: the thesis' Mamdani FIS similarity score of the two semantic descriptors (eq. 4.21-4.29,
+  1.69..8.31), via ``comparison.compare`` and ``SimilarityFIS``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .comparison import compare
+from .fuzzy_inference import SimilarityFIS
+from .retrieval_descriptor import Features
+from .semantic_descriptor import SemanticDescriptor
+
+
+@dataclass(frozen=True)
+class GeometryConfig:
+    ratio: float = 0.8  # Lowe ratio test
+    model: str = "fundamental"  # or "homography"
+    ransac_threshold: float = 1.0  # pixels of the original frame for the fundamental matrix / homography
+    confidence: float = 0.99
+    min_matches: int = 15  # fewer matches: no verdict (RANSAC on 8 points always finds 7 "inliers")
+    max_iters: int = 500  # RANSAC iterations
+    matching: str = "knn"  # "words": keypoints sharing a visual word (DBoW direct index); "knn": ratio test
+
+
+class GeometricVerifier:
+    def __init__(self, config: GeometryConfig | None = None):
+        self.config = config or GeometryConfig()
+        if self.config.model not in ("fundamental", "homography"):
+            raise ValueError(f"unknown geometric model {self.config.model!r}")
+        self._matcher = cv2.BFMatcher(cv2.NORM_HAMMING)
+
+    def inliers(self, a: Features, b: Features, words_a: np.ndarray | None = None,
+                words_b: np.ndarray | None = None) -> int:
+        """RANSAC inlier count of the matches between two keyframes (0 when too few matches). With
+        ``matching="words"`` and both word arrays given, a match is a word that occurs once in each frame."""
+        c = self.config
+        if len(a) < c.min_matches or len(b) < c.min_matches:
+            return 0
+        if c.matching == "words" and words_a is not None and words_b is not None:
+            qi, ti = word_matches(words_a, words_b)
+            return self._ransac(a.points[qi], b.points[ti])
+        pairs = self._matcher.knnMatch(a.descriptors, b.descriptors, k=2)
+        qi, ti = [], []
+        for p in pairs:
+            if len(p) == 2 and p[0].distance < c.ratio * p[1].distance:
+                qi.append(p[0].queryIdx)
+                ti.append(p[0].trainIdx)
+        if len(qi) < c.min_matches:
+            return 0
+        return self._ransac(a.points[np.asarray(qi)], b.points[np.asarray(ti)])
+
+    def _ransac(self, p1: np.ndarray, p2: np.ndarray) -> int:
+        c = self.config
+        if len(p1) < c.min_matches:
+            return 0
+        if c.model == "fundamental":
+            _, mask = cv2.findFundamentalMat(p1, p2, cv2.FM_RANSAC, c.ransac_threshold, c.confidence,
+                                             c.max_iters)
+        else:
+            _, mask = cv2.findHomography(p1, p2, cv2.RANSAC, c.ransac_threshold,
+                                         maxIters=c.max_iters, confidence=c.confidence)
+        return 0 if mask is None else int(mask.sum())
+
+
+def semantic_similarity(a: SemanticDescriptor, b: SemanticDescriptor, fis: SimilarityFIS) -> float:
+    """Thesis eq. 4.29: the FIS similarity score of the two descriptions' differences (1.69..8.31)."""
+    d = compare(a, b)
+    return float(fis.evaluate(d.as_array()))
+
+
+def word_matches(words_a: np.ndarray, words_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs (i, j) with words_a[i] == words_b[j] for words that occur exactly once in each frame."""
+    wa = np.asarray(words_a, np.int64)
+    wb = np.asarray(words_b, np.int64)
+    ua, ia, ca = np.unique(wa, return_index=True, return_counts=True)
+    ub, ib, cb = np.unique(wb, return_index=True, return_counts=True)
+    ua, ia = ua[(ca == 1) & (ua >= 0)], ia[(ca == 1) & (ua >= 0)]
+    ub, ib = ub[cb == 1], ib[cb == 1]
+    _, ka, kb = np.intersect1d(ua, ub, assume_unique=True, return_indices=True)
+    return ia[ka], ib[kb]

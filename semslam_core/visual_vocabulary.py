@@ -1,0 +1,111 @@
+"""Incremental visual vocabulary of binary (ORB) words, RTAB-Map style (beyond the thesis; cf. its 3.1.4 "tracking
+unique patches").
+
+Each 256-bit ORB descriptor is quantised to its nearest word (Hamming distance, faiss binary flat index). When the
+nearest word is farther than ``new_word_distance`` bits and the vocabulary holds fewer than ``max_words`` words,
+the descriptor becomes a new word. Words never move, so the word id of a stored keyframe stays valid for ever and
+the vocabulary's state is append-only (cheap to save every frame). ``max_words`` bounds the quantisation cost:
+once the vocabulary is full, descriptors only quantise.
+"""
+
+from __future__ import annotations
+
+import faiss
+import numpy as np
+
+DESCRIPTOR_BYTES = 32  # ORB: 256 bits
+
+
+class VisualVocabulary:
+    def __init__(self, new_word_distance: int = 40, max_words: int = 100_000):
+        if not 0 < new_word_distance <= 8 * DESCRIPTOR_BYTES:
+            raise ValueError(f"new_word_distance must be in 1..256 bits, got {new_word_distance}")
+        if max_words < 1:
+            raise ValueError(f"max_words must be >= 1, got {max_words}")
+        self.new_word_distance = int(new_word_distance)
+        self.max_words = int(max_words)
+        self._index = faiss.IndexBinaryFlat(8 * DESCRIPTOR_BYTES)
+        self._words = np.zeros((0, DESCRIPTOR_BYTES), np.uint8)
+        self._n = 0
+
+    def __len__(self) -> int:
+        return self._n
+
+    @property
+    def words(self) -> np.ndarray:
+        return self._words[: self._n]
+
+    def _check(self, descriptors: np.ndarray) -> np.ndarray:
+        d = np.ascontiguousarray(descriptors, dtype=np.uint8)
+        if d.ndim != 2 or d.shape[1] != DESCRIPTOR_BYTES:
+            raise ValueError(f"descriptors must be (n, {DESCRIPTOR_BYTES}) uint8, got {descriptors.shape}")
+        return d
+
+    def nearest(self, descriptors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(word ids, Hamming distances) of the nearest words; ids -1 / distance 257 when the vocabulary is empty."""
+        d = self._check(descriptors)
+        if self._n == 0 or len(d) == 0:
+            return np.full(len(d), -1, np.int64), np.full(len(d), 8 * DESCRIPTOR_BYTES + 1, np.int64)
+        dist, ids = self._index.search(d, 1)
+        return ids[:, 0].astype(np.int64), dist[:, 0].astype(np.int64)
+
+    def quantize(self, descriptors: np.ndarray, learn: bool = True) -> np.ndarray:
+        """Word id per descriptor. ``learn``: far descriptors become new words (each new word also absorbs the
+        later descriptors of the same batch within ``new_word_distance``). Without learning, unmatched -> -1."""
+        d = self._check(descriptors)
+        ids, dist = self.nearest(d)
+        far = dist > self.new_word_distance
+        if not learn:
+            ids[far] = -1
+            return ids
+        cand = np.flatnonzero(far)
+        room = self.max_words - self._n
+        if len(cand) and room > 0:
+            # greedy within the batch: a far descriptor joins an earlier new word of this batch when close enough
+            sub = d[cand]
+            batch = faiss.IndexBinaryFlat(8 * DESCRIPTOR_BYTES)
+            batch.add(sub)
+            lims, bd, bi = batch.range_search(sub, self.new_word_distance + 1)
+            assigned = np.full(len(cand), -1, np.int64)
+            new_rows: list[int] = []
+            for q in range(len(cand)):  # loop over this frame's new descriptors only (<= nfeatures)
+                if assigned[q] >= 0:
+                    continue
+                if len(new_rows) >= room:
+                    break
+                wid = self._n + len(new_rows)
+                new_rows.append(q)
+                nb = bi[lims[q] : lims[q + 1]]
+                nb = nb[nb > q]
+                free = nb[assigned[nb] < 0]
+                assigned[free] = wid
+                assigned[q] = wid
+            if new_rows:
+                self._append(sub[new_rows])
+            ids[cand] = assigned
+        # vocabulary full: far descriptors keep their nearest word (if any)
+        return ids
+
+    def _append(self, rows: np.ndarray) -> None:
+        need = self._n + len(rows)
+        if need > len(self._words):
+            grown = np.zeros((max(need, 2 * len(self._words), 1024), DESCRIPTOR_BYTES), np.uint8)
+            grown[: self._n] = self._words[: self._n]
+            self._words = grown
+        self._words[self._n : need] = rows
+        self._index.add(np.ascontiguousarray(rows))
+        self._n = need
+
+    def to_state(self) -> dict:
+        return {"kind": "orb-vocabulary", "new_word_distance": self.new_word_distance, "max_words": self.max_words,
+                "words": self.words.copy()}
+
+    @classmethod
+    def from_state(cls, state: dict) -> VisualVocabulary:
+        if state.get("kind") != "orb-vocabulary":
+            raise ValueError("not a visual vocabulary state")
+        voc = cls(int(state["new_word_distance"]), int(state["max_words"]))
+        words = np.asarray(state["words"], dtype=np.uint8).reshape(-1, DESCRIPTOR_BYTES)
+        if len(words):
+            voc._append(words)
+        return voc
