@@ -74,18 +74,20 @@ def _db_bytes(store, url: str) -> int:
             "WHERE n.nspname = current_schema() AND c.relkind = 'r'")).scalar())
 
 
-def bench_writes(url: str, n: int, frames_per_place: int, keep_last: int | None) -> dict:
-    store = open_map_store(url, keep_last_frames=keep_last)
+def bench_writes(url: str, n: int, frames_per_place: int, keep_last: int | None,
+                 frames_per_transaction: int = 1) -> dict:
+    store = open_map_store(url, keep_last_frames=keep_last, frames_per_transaction=frames_per_transaction)
     rng = np.random.default_rng(0)
     thumb, patch = _thumbnail(rng), _patch_png(rng)
     pool = [describe_random(rng, 12) for _ in range(64)]
-    st = resume(store, f"bench{frames_per_place}")
+    st = resume(store, f"bench{frames_per_place}_{frames_per_transaction}")
     times = []
     t0 = time.perf_counter()
     for _ in range(n):
         t = time.perf_counter()
         write_frame(store, st, rng, frames_per_place=frames_per_place, thumbnail=thumb, patch=patch, pool=pool)
         times.append(time.perf_counter() - t)
+    store.flush()
     total = time.perf_counter() - t0
     stats = store.stats()
     store.close()
@@ -155,6 +157,7 @@ def main() -> int:
     ap.add_argument("--sampled", type=int, default=2000, help="frames written with 4 frames per place")
     ap.add_argument("--graph-places", type=int, default=100000, help="places in the graph-load benchmark")
     ap.add_argument("--backends", default="sqlite,postgresql")
+    ap.add_argument("--only", choices=("writes", "load"), default=None, help="run one half only")
     a = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="semslam_bench_"))
     print(f"storage benchmark on {os.cpu_count()} cores, {time.strftime('%Y-%m-%d %H:%M:%S')}")
@@ -168,22 +171,29 @@ def main() -> int:
                 continue
             urls = [_pg_schema(pg_name, k) for k in ("w", "s", "g")]
         try:
-            w = bench_writes(urls[0], a.places, frames_per_place=1, keep_last=None)
-            print(f"[{backend}] write, every frame a new place: {w['frames']} frames in one transaction each: "
-                  f"{w['fps']:.0f} frames/s (p50 {w['p50']:.2f} ms, p95 {w['p95']:.2f} ms)")
-            print(f"[{backend}] size after {w['places']} places ({w['kept_frames']} frames, {w['thumb']} B JPEG "
-                  f"thumbnails): {w['bytes'] / 1e6:.1f} MB = {w['bytes'] / w['places']:.0f} bytes per place")
-            s = bench_writes(urls[1], a.sampled, frames_per_place=4, keep_last=20)
-            print(f"[{backend}] write, 4 frames per place (retention 20): {s['frames']} frames: {s['fps']:.0f} "
-                  f"frames/s (p50 {s['p50']:.2f} ms, p95 {s['p95']:.2f} ms)")
-            g = bench_load(urls[2], a.graph_places)
-            print(f"[{backend}] start-up with {g['places']} places / {g['edges']} edges: PlaceGraph load "
-                  f"{g['graph_s']:.2f} s; {g['vectors']} retrieval vectors streamed in {g['vectors_s']:.2f} s; "
-                  f"shortest path 1 -> {a.graph_places} ({g['path_len']} hops) {g['path_ms']:.1f} ms")
+            if a.only != "load":
+                _writes(backend, urls, a)
+            if a.only != "writes":
+                g = bench_load(urls[2], a.graph_places)
+                print(f"[{backend}] start-up with {g['places']} places / {g['edges']} edges: PlaceGraph load "
+                      f"{g['graph_s']:.2f} s; {g['vectors']} retrieval vectors streamed in {g['vectors_s']:.2f} s; "
+                      f"shortest path 1 -> {a.graph_places} ({g['path_len']} hops) {g['path_ms']:.1f} ms")
         finally:
             if pg_name:
                 _drop_pg(pg_name)
     return 0
+
+
+def _writes(backend: str, urls: list[str], a: argparse.Namespace) -> None:
+    w = bench_writes(urls[0], a.places, frames_per_place=1, keep_last=None)
+    print(f"[{backend}] write, every frame a new place: {w['frames']} frames in one transaction each: "
+          f"{w['fps']:.0f} frames/s (p50 {w['p50']:.2f} ms, p95 {w['p95']:.2f} ms)")
+    print(f"[{backend}] size after {w['places']} places ({w['kept_frames']} frames, {w['thumb']} B JPEG "
+          f"thumbnails): {w['bytes'] / 1e6:.1f} MB = {w['bytes'] / w['places']:.0f} bytes per place")
+    for fpt in (1, 5):
+        s = bench_writes(urls[1], a.sampled, frames_per_place=4, keep_last=20, frames_per_transaction=fpt)
+        print(f"[{backend}] write, 4 frames per place (retention 20), {fpt} frame(s) per transaction: "
+              f"{s['frames']} frames: {s['fps']:.0f} frames/s (p50 {s['p50']:.2f} ms, p95 {s['p95']:.2f} ms)")
 
 
 if __name__ == "__main__":

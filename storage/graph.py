@@ -22,18 +22,7 @@ from typing import Any
 
 import networkx as nx
 
-from .records import EdgeRecord, NotFoundError, PlaceRecord
-
-
-def _node_attrs(p: PlaceRecord) -> dict[str, Any]:
-    return {"first_seen": p.first_seen, "last_seen": p.last_seen, "visit_count": p.visit_count,
-            "reference_frame_id": p.reference_frame_id, "robots": p.robots, "label": p.label, "note": p.note,
-            "created_by": p.created_by}
-
-
-def _edge_attrs(e: EdgeRecord) -> dict[str, Any]:
-    return {"id": e.id, "src": e.src, "dst": e.dst, "kind": e.kind, "score": e.score, "robot_id": e.robot_id,
-            "created_at": e.created_at, "updated_at": e.updated_at, "count": e.count, "note": e.note}
+from .records import NotFoundError
 
 
 class PlaceGraph:
@@ -57,7 +46,7 @@ class PlaceGraph:
     def refresh(self) -> int:
         """Apply the changes committed since the last refresh; returns how many places + edges changed."""
         with self._lock:
-            places, edges, top = self._store.changes_since(self._hw)
+            places, edges, top = self._store.change_rows(self._hw)
             self._apply(places, edges)
             self._hw = max(self._hw, top)
             return len(places) + len(edges)
@@ -69,15 +58,20 @@ class PlaceGraph:
             self._hw = 0
             self.refresh()
 
-    def _apply(self, places: list[PlaceRecord], edges: list[EdgeRecord]) -> None:
+    def _apply(self, places: list[tuple], edges: list[tuple]) -> None:
+        """Rows in ``MapStore.PLACE_COLUMNS`` / ``EDGE_COLUMNS`` order."""
         g = self._g
         if places:
-            g.add_nodes_from((p.id, _node_attrs(p)) for p in places)
-        gone = [e for e in edges if e.removed]
-        g.add_edges_from((e.src, e.dst, e.id, _edge_attrs(e)) for e in edges if not e.removed)
-        for e in gone:
-            if g.has_edge(e.src, e.dst, key=e.id):
-                g.remove_edge(e.src, e.dst, key=e.id)
+            g.add_nodes_from((r[0], {"first_seen": r[1], "last_seen": r[2], "visit_count": r[3],
+                                     "reference_frame_id": r[4], "label": r[5], "note": r[6], "created_by": r[7],
+                                     "robots": r[9]}) for r in places)
+        g.add_edges_from((r[1], r[2], r[0], {"id": r[0], "src": r[1], "dst": r[2], "kind": r[3], "score": r[4],
+                                             "robot_id": r[5], "created_at": r[6], "updated_at": r[7],
+                                             "count": r[8], "note": r[9]})
+                         for r in edges if not r[10])
+        for r in edges:
+            if r[10] and g.has_edge(r[1], r[2], key=r[0]):
+                g.remove_edge(r[1], r[2], key=r[0])
 
     # ------------------------------------------------------------------ queries
     def __contains__(self, place_id: object) -> bool:

@@ -130,6 +130,10 @@ class MapStore:
         self.frames_per_transaction = int(frames_per_transaction)
         self.max_batch_delay_s = float(max_batch_delay_s)
         self._batch: _Batch | None = None
+        if self.frames_per_transaction > 1 and self._url.get_backend_name() == "sqlite" and \
+                (not self._url.database or self._url.database == ":memory:"):
+            raise StorageError("frames_per_transaction > 1 needs a database file (an in-memory map has one "
+                               "connection for readers and the writer)")
         self._timer: threading.Timer | None = None
         self.dialect = self._url.get_backend_name()
         self._memory = False
@@ -379,6 +383,8 @@ class MapStore:
     # ------------------------------------------------------------------ reading
     @contextlib.contextmanager
     def _reading(self) -> Iterator[OrmSession]:
+        if self._memory and self._writer_thread == threading.get_ident():
+            raise StorageError("an in-memory map cannot be read inside a write block (one shared connection)")
         lock = self._write_lock if self._memory else contextlib.nullcontext()
         with lock, self._Read() as s:
             yield s
@@ -560,35 +566,46 @@ class MapStore:
                     "rev": int(s.scalar(select(S.ChangeCounter.value)))}
         return self._read(q)
 
+    #: column order of the rows ``change_rows`` returns (the place row ends with its robots tuple)
+    PLACE_COLUMNS = ("id", "first_seen", "last_seen", "visit_count", "reference_frame_id", "label", "note",
+                     "created_by", "rev", "robots")
+    EDGE_COLUMNS = ("id", "src", "dst", "kind", "score", "robot_id", "created_at", "updated_at", "count", "note",
+                    "removed", "rev")
+
+    def change_rows(self, rev: int, upto: int | None = None) -> tuple[list[tuple], list[tuple], int]:
+        """``changes_since`` as plain tuples (``PLACE_COLUMNS`` / ``EDGE_COLUMNS``): the fast path of a
+        100k-place graph load."""
+        def q(orm: OrmSession):
+            conn = orm.connection()
+            top = upto if upto is not None else int(conn.scalar(select(S.ChangeCounter.value)))
+            P, E, PR = S.Place, S.Edge, S.PlaceRobot
+            rows = _raw_rows(conn, select(P.id, P.first_seen, P.last_seen, P.visit_count, P.reference_frame_id,
+                                          P.label, P.note, P.created_by, P.rev)
+                             .where(P.rev > rev, P.rev <= top).order_by(P.id))
+            if rev <= 0:  # full load: all of place_robot in one go
+                robots: dict[int, list[str]] = {}
+                for pid, rid in _raw_rows(conn, select(PR.place_id, PR.robot_id)):
+                    robots.setdefault(pid, []).append(rid)
+                robots_t = {k: tuple(sorted(v)) if len(v) > 1 else tuple(v) for k, v in robots.items()}
+            else:
+                robots_t = _robots_of(orm, [r[0] for r in rows])
+            places = [(*r, robots_t.get(r[0], ())) for r in rows]
+            edges = [(*r[:10], bool(r[10]), r[11]) for r in _raw_rows(conn, select(
+                E.id, E.src, E.dst, E.kind, E.score, E.robot_id, E.created_at, E.updated_at, E.count, E.note,
+                E.removed, E.rev).where(E.rev > rev, E.rev <= top).order_by(E.id))]
+            return places, edges, top
+        return self._read(q)
+
     def changes_since(self, rev: int, upto: int | None = None
                       ) -> tuple[list[PlaceRecord], list[EdgeRecord], int]:
         """Places and edges (removed ones included) changed by transactions with ``rev < r <= upto``.
-        ``upto`` defaults to the current change counter, read first: all transactions up to it are committed,
-        so calling again with the returned high-water mark misses nothing. Returns (places, edges, upto)."""
-        def q(orm: OrmSession):
-            s = orm.connection()  # Core rows: no ORM loading overhead on a 100k-place load
-            top = upto if upto is not None else int(s.scalar(select(S.ChangeCounter.value)))
-            P = S.Place
-            rows = s.execute(select(P.id, P.first_seen, P.last_seen, P.visit_count, P.reference_frame_id, P.label,
-                                    P.note, P.created_by, P.rev).where(P.rev > rev, P.rev <= top).order_by(P.id)).all()
-            if rev <= 0:  # full load: all of place_robot in one go
-                robots: dict[int, list[str]] = {}
-                for pid, rid in s.execute(select(S.PlaceRobot.place_id, S.PlaceRobot.robot_id)):
-                    robots.setdefault(pid, []).append(rid)
-                robots_t = {k: tuple(sorted(v)) for k, v in robots.items()}
-            else:
-                robots_t = _robots_of(s, [r[0] for r in rows])
-            places = [PlaceRecord(id=r[0], first_seen=r[1], last_seen=r[2], visit_count=r[3], reference_frame_id=r[4],
-                                  robots=robots_t.get(r[0], ()), label=r[5], note=r[6], created_by=r[7], rev=r[8])
-                      for r in rows]
-            E = S.Edge
-            erows = s.execute(select(E.id, E.src, E.dst, E.kind, E.score, E.robot_id, E.created_at, E.updated_at,
-                                     E.count, E.note, E.removed, E.rev)
-                              .where(E.rev > rev, E.rev <= top).order_by(E.id)).all()
-            edges = [EdgeRecord(id=r[0], src=r[1], dst=r[2], kind=r[3], score=r[4], robot_id=r[5], created_at=r[6],
-                                updated_at=r[7], count=r[8], note=r[9], removed=bool(r[10]), rev=r[11]) for r in erows]
-            return places, edges, top
-        return self._read(q)
+        ``upto`` defaults to the current change counter, read first (in the same snapshot): all transactions
+        up to it are committed, so calling again with the returned high-water mark misses nothing.
+        Returns (places, edges, upto)."""
+        places, edges, top = self.change_rows(rev, upto)
+        return ([PlaceRecord(**dict(zip(self.PLACE_COLUMNS, r, strict=True))) for r in places],
+                [EdgeRecord(**dict(zip(self.EDGE_COLUMNS, r[:10], strict=True)), removed=bool(r[10]), rev=r[11])
+                 for r in edges], top)
 
     def graph(self):
         """The in-memory networkx view of the place graph (one per store, loaded on first call, kept current
@@ -917,6 +934,18 @@ class Writer:
 
 
 # ---------------------------------------------------------------------- helpers
+def _raw_rows(conn, stmt) -> list[tuple]:
+    """Rows of a simple SELECT (integer / float / text columns, integer literals) straight from the DBAPI cursor
+    of ``conn``'s transaction: a 100k-row fetch without SQLAlchemy's per-row result processing."""
+    sql = str(stmt.compile(dialect=conn.dialect, compile_kwargs={"literal_binds": True}))
+    cur = conn.connection.driver_connection.cursor()
+    try:
+        cur.execute(sql)
+        return cur.fetchall()
+    finally:
+        cur.close()
+
+
 def _place_filter(stmt, robot, label, since, until):
     if robot is not None:
         stmt = stmt.where(S.Place.id.in_(select(S.PlaceRobot.place_id).where(S.PlaceRobot.robot_id == robot)))
