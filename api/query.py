@@ -23,6 +23,7 @@ from pydantic import BaseModel, ValidationError
 from storage import NotFoundError as StoreNotFound
 from storage import StorageError
 
+from .layout import layout
 from .models import (
     EDGE_KINDS,
     ApiInfo,
@@ -52,7 +53,6 @@ log = logging.getLogger(__name__)
 DEFAULT_MAX_IMAGE_BYTES = 8 * 1024 * 1024
 DEFAULT_MAX_IMAGE_PIXELS = 4096 * 4096
 DEFAULT_PATH_KINDS = ("traversal", "revisit")
-LAYOUT_MAX_ITERATIONS = 50
 M = TypeVar("M", bound=BaseModel)
 
 
@@ -355,23 +355,13 @@ class MapQueries:
         return self.store.graph().graphml(self._subgraph(q))
 
     def layout(self, sub: nx.MultiGraph) -> dict[int, tuple[float, float]]:
-        """Node positions in [0, 1]^2 (networkx spring layout, seeded: the same map gives the same picture);
-        cached for the last graph asked."""
+        """Node positions in [0, 1]^2 (``api.layout``: PivotMDS, deterministic: the same map gives the same
+        picture); cached for the last graph asked."""
         key = (frozenset(sub.nodes), frozenset(sub.edges(keys=True)))
         with self._lock:
             if self._layout_cache is not None and self._layout_cache[0] == key:
                 return self._layout_cache[1]
-        if sub.number_of_nodes() == 0:
-            return {}
-        simple = nx.Graph(sub)
-        n = simple.number_of_nodes()
-        iterations = LAYOUT_MAX_ITERATIONS if n <= 2000 else 15
-        raw = nx.spring_layout(simple, seed=7, iterations=iterations)
-        xy = np.array(list(raw.values()), dtype=float).reshape(-1, 2)
-        lo, span = xy.min(axis=0), np.ptp(xy, axis=0)
-        span[span == 0] = 1.0
-        xy = 0.04 + 0.92 * (xy - lo) / span
-        pos = {int(k): (round(float(x), 5), round(float(y), 5)) for k, (x, y) in zip(raw, xy, strict=True)}
+        pos = layout(sub)
         with self._lock:
             self._layout_cache = (key, pos)
         return pos

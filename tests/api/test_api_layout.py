@@ -1,0 +1,66 @@
+"""The viewer's server-side layout (PivotMDS) checked against networkx: drawn distances follow the hop distances
+networkx computes, components do not overlap, output is deterministic and inside [0, 1]^2."""
+
+from __future__ import annotations
+
+import random
+
+import networkx as nx
+import numpy as np
+import pytest
+from scipy.stats import spearmanr
+
+from api.layout import MARGIN, layout
+
+
+def _tour(n: int, loops: int, seed: int = 0) -> nx.MultiGraph:
+    g = nx.MultiGraph()
+    nx.add_path(g, range(1, n + 1))
+    r = random.Random(seed)
+    for _ in range(loops):
+        g.add_edge(r.randrange(1, n + 1), r.randrange(1, n + 1))
+    return g
+
+
+@pytest.mark.parametrize("n", [5, 60, 400])
+def test_distances_follow_graph_distances(n):
+    g = _tour(n, loops=n // 40)
+    pos = layout(g)
+    hops = dict(nx.all_pairs_shortest_path_length(g))
+    nodes = list(g.nodes)
+    rng = np.random.default_rng(0)
+    pairs = rng.integers(0, len(nodes), size=(min(3000, n * n), 2))
+    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+    d_graph = [hops[nodes[a]][nodes[b]] for a, b in pairs]
+    d_draw = [np.hypot(*np.subtract(pos[nodes[a]], pos[nodes[b]])) for a, b in pairs]
+    assert spearmanr(d_graph, d_draw).statistic > 0.8
+
+
+def test_bounds_determinism_and_components():
+    g = _tour(50, 2)
+    nx.add_path(g, range(100, 130))
+    g.add_node(500)
+    pos = layout(g)
+    assert set(pos) == set(g.nodes)
+    xy = np.array(list(pos.values()))
+    assert xy.min() >= MARGIN - 1e-9 and xy.max() <= 1 - MARGIN + 1e-9
+    assert layout(g) == pos
+    # bounding boxes of the components do not overlap
+    boxes = []
+    for comp in nx.connected_components(g):
+        pts = np.array([pos[v] for v in comp])
+        boxes.append((pts.min(axis=0), pts.max(axis=0)))
+    for i in range(len(boxes)):
+        for j in range(i + 1, len(boxes)):
+            (a0, a1), (b0, b1) = boxes[i], boxes[j]
+            assert (a1 < b0).any() or (b1 < a0).any()
+
+
+def test_degenerate_graphs():
+    assert layout(nx.MultiGraph()) == {}
+    one = nx.MultiGraph()
+    one.add_node(3)
+    assert set(layout(one)) == {3}
+    two = nx.MultiGraph([(1, 2), (1, 2)])
+    p = layout(two)
+    assert p[1] != p[2]
