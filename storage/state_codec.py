@@ -7,7 +7,8 @@ and storing the raw float64 bytes makes the round trip exact (bit for bit).
 What counts as an array: a ``numpy.ndarray`` of bool / int / uint / float with at least one dimension (restored
 as an ndarray of the same dtype and shape), or a non-empty rectangular list of at least ``MIN_LIST_ARRAY``
 numbers that numpy turns into int64 / float64 / bool (restored with ``tolist()``: lists of floats come back as
-lists of the same floats, lists of ints as ints; a list mixing ints and floats comes back as floats).
+lists of the same floats, lists of ints as ints; a list mixing ints and floats comes back as floats, one mixing
+bools and ints as ints).
 Everything else stays in the JSON skeleton.
 """
 

@@ -26,7 +26,7 @@ from sqlalchemy import Engine, create_engine, delete, event, func, inspect, sele
 from sqlalchemy.engine import make_url
 from sqlalchemy.exc import DBAPIError, OperationalError
 from sqlalchemy.orm import Session as OrmSession
-from sqlalchemy.orm import sessionmaker
+from sqlalchemy.orm import sessionmaker, undefer
 from sqlalchemy.pool import StaticPool
 
 from . import schema as S  # noqa: N812  (S.Place, S.Frame, ... read like the tables)
@@ -455,6 +455,8 @@ class MapStore:
                         vectors: bool = False, thumbnail: bool = False) -> list[FrameRecord]:
         def q(s: OrmSession) -> list[FrameRecord]:
             stmt = select(S.Frame).where(S.Frame.place_id == place_id)
+            if thumbnail:
+                stmt = stmt.options(undefer(S.Frame.thumbnail))
             stmt = stmt.order_by(S.Frame.id.desc() if newest_first else S.Frame.id)
             if limit is not None:
                 stmt = stmt.limit(limit)

@@ -44,7 +44,7 @@ def _fresh_schema_url(base: str) -> str:
     return f"{base}?options=-csearch_path%3D{schema}"
 
 
-@pytest.fixture(params=["sqlite", "postgresql"])
+@pytest.fixture(params=["sqlite", pytest.param("postgresql", marks=pytest.mark.postgres)])
 def db_url(request, tmp_path) -> str:
     """A URL of an empty map database on each backend (PostgreSQL: an empty schema per test)."""
     if request.param == "sqlite":
