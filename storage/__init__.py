@@ -17,7 +17,7 @@ from .records import (
     StorageError,
 )
 from .schema import EDGE_KINDS, FRAME_KINDS, SCHEMA_VERSION
-from .store import MapStore, Writer, open_map_store
+from .store import MapStore, Writer, open_map_store, open_map_store_from
 
 __all__ = [
     "EDGE_KINDS",
@@ -36,4 +36,5 @@ __all__ = [
     "StorageError",
     "Writer",
     "open_map_store",
+    "open_map_store_from",
 ]

@@ -75,6 +75,15 @@ def open_map_store(
                     frames_per_transaction=frames_per_transaction, max_batch_delay_s=max_batch_delay_s, echo=echo)
 
 
+def open_map_store_from(section: Any, *, create: bool = True) -> MapStore:
+    """``open_map_store`` with the fields of a settings section (``service.config.StorageSettings`` or anything
+    with ``database_url`` and optionally ``keep_last_frames``, ``busy_timeout_s``, ``frames_per_transaction``,
+    ``max_batch_delay_s``)."""
+    opts = {k: getattr(section, k) for k in ("keep_last_frames", "busy_timeout_s", "frames_per_transaction",
+                                             "max_batch_delay_s") if hasattr(section, k)}
+    return open_map_store(section.database_url, create=create, **opts)
+
+
 def _is_busy(exc: BaseException) -> bool:
     msg = str(getattr(exc, "orig", exc)).lower()
     return "database is locked" in msg or "database is busy" in msg or "deadlock detected" in msg

@@ -296,3 +296,14 @@ def test_batch_timer_commits_an_idle_batch(tmp_path):
     with open_map_store(url) as other:
         assert other.get_place(pid).id == pid
     store.close()
+
+
+def test_open_from_settings_section(tmp_path):
+    from service.config import StorageSettings
+
+    section = StorageSettings(database_url=f"sqlite:///{tmp_path / 's.db'}", keep_last_frames=5,
+                              frames_per_transaction=2, max_batch_delay_s=0.5, busy_timeout_s=2.0)
+    from storage import open_map_store_from
+
+    with open_map_store_from(section) as store:
+        assert (store.keep_last_frames, store.frames_per_transaction, store.max_batch_delay_s) == (5, 2, 0.5)
