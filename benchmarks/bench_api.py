@@ -166,9 +166,8 @@ def bench_reads(url: str, n_places: int, queries: int) -> None:
 
 def bench_lookup(frames: int, lookups: int) -> None:
     try:
-        from service.mapper import Mapper
-
         from service.config import load_settings
+        from service.mapper import Mapper
     except ImportError as exc:
         print(f"lookup: skipped, the mapper is not available ({exc})")
         return
@@ -225,7 +224,7 @@ def main() -> int:
     ap.add_argument("--places", type=int, default=10_000)
     ap.add_argument("--queries", type=int, default=300, help="requests per measured query")
     ap.add_argument("--lookup-frames", type=int, default=300, help="simulated frames mapped before lookups")
-    ap.add_argument("--lookups", type=int, default=30)
+    ap.add_argument("--lookups", type=int, default=30, help="held-out frames to look up (0: skip the lookups)")
     ap.add_argument("--db", default=None, help="reuse / keep this SQLite file (default: a temporary one)")
     args = ap.parse_args()
     path = Path(args.db) if args.db else Path(tempfile.mkdtemp(prefix="bench-api-")) / "map.db"
@@ -234,7 +233,8 @@ def main() -> int:
     if not path.exists():
         print(f"map build: {build_map(url, args.places):.1f} s")
     bench_reads(url, args.places, args.queries)
-    bench_lookup(args.lookup_frames, args.lookups)
+    if args.lookups > 0:
+        bench_lookup(args.lookup_frames, args.lookups)
     return 0
 
 
