@@ -328,7 +328,7 @@ def run(args: argparse.Namespace) -> int:
             f"({stats.get('places', 0)} in the map)")
         say(f"  revisits      {stats.get('revisits', 0)} frames recognised as revisits")
         if info:
-            counts = {k: v for k, v in info.items() if isinstance(v, int | float) and not isinstance(v, bool)}
+            counts = {k: info[k] for k in ("places", "frames", "edges", "robots") if k in info}
             if counts:
                 say("  map info      " + ", ".join(f"{k} {v}" for k, v in counts.items()))
         say(f"  ground truth  {len(truth['areas'])} areas, {len(truth['area_changes'])} area changes, "

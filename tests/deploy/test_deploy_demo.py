@@ -1,0 +1,133 @@
+"""`semslam demo` end to end on a small simulated tour: it generates the tour, starts `semslam serve`, replays the
+tour over Zenoh, waits for the daemon, prints the summary and leaves no process behind (normal exit, Ctrl-C in
+--keep-serving, and the demo killed outright)."""
+
+from __future__ import annotations
+
+import os
+import queue
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("service.mapper", reason="the daemon's mapper is not built yet")
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def processes_mentioning(text: str) -> list[int]:
+    """Pids of live processes whose command line contains ``text`` (the test's unique work directory)."""
+    out = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit() or int(d.name) == os.getpid():
+            continue
+        try:
+            cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            state = next((ln for ln in (d / "status").read_text().splitlines() if ln.startswith("State:")), "")
+        except OSError:
+            continue
+        if text in cmd and "zombie" not in state:
+            out.append(int(d.name))
+    return out
+
+
+def wait_gone(text: str, timeout: float = 30.0) -> list[int]:
+    deadline = time.monotonic() + timeout
+    while (left := processes_mentioning(text)) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    return left
+
+
+def demo_argv(work: Path, *extra: str) -> list[str]:
+    return [sys.executable, "-m", "service.cli", "demo", "--work-dir", str(work), "--frames", "40",
+            "--size", "160x120", "--fps", "0", *extra]
+
+
+class Lines:
+    """Reads a child's stdout on a thread so the test can wait for a line with a timeout."""
+
+    def __init__(self, proc: subprocess.Popen) -> None:
+        self.q: queue.Queue = queue.Queue()
+        self.seen: list[str] = []
+        threading.Thread(target=self._pump, args=(proc.stdout,), daemon=True).start()
+
+    def _pump(self, stream) -> None:
+        for line in stream:
+            self.q.put(line)
+        self.q.put(None)
+
+    def wait_for(self, needle: str, timeout: float) -> str:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            try:
+                line = self.q.get(timeout=0.5)
+            except queue.Empty:
+                continue
+            if line is None:
+                break
+            self.seen.append(line)
+            if needle in line:
+                return line
+        raise AssertionError(f"{needle!r} not printed; output so far:\n{''.join(self.seen)}")
+
+
+@pytest.mark.slow
+def test_demo_runs_end_to_end_and_leaves_nothing(tmp_path):
+    work = tmp_path / "demo-run"
+    out = subprocess.run(demo_argv(work), capture_output=True, text=True, timeout=600, cwd=REPO)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "map summary" in out.stdout
+    assert "40 processed of 40 sent" in out.stdout
+    assert "web viewer    http://127.0.0.1:" in out.stdout
+    assert "ground truth  7 areas" in out.stdout
+    assert (work / "tour" / "revisits.csv").is_file() and (work / "semslam.db").is_file()
+    assert "stopped" in (work / "serve.log").read_text()  # the daemon shut down cleanly
+    assert wait_gone(str(work), 10.0) == []
+    # a second run reuses the tour and starts a new map
+    again = subprocess.run(demo_argv(work), capture_output=True, text=True, timeout=600, cwd=REPO)
+    assert again.returncode == 0 and "reusing the simulated tour" in again.stdout
+    m = re.search(r"places\s+(\d+) new \((\d+) in the map\)", again.stdout)
+    assert m and m.group(1) == m.group(2) and int(m.group(1)) >= 1  # a new map: every place is new
+    assert wait_gone(str(work), 10.0) == []
+
+
+@pytest.mark.slow
+def test_keep_serving_serves_the_viewer_until_ctrl_c(tmp_path):
+    import httpx
+
+    work = tmp_path / "demo-run"
+    proc = subprocess.Popen(demo_argv(work, "--keep-serving"), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, cwd=REPO)
+    try:
+        lines = Lines(proc)
+        url = lines.wait_for("web viewer", 600).split()[2]
+        lines.wait_for("[demo] serving", 30)
+        assert httpx.get(url, timeout=10).status_code == 200
+        assert processes_mentioning(str(work))  # the daemon is up
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(60) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert wait_gone(str(work), 10.0) == []
+
+
+@pytest.mark.slow
+def test_children_die_with_a_killed_demo(tmp_path):
+    work = tmp_path / "demo-run"
+    proc = subprocess.Popen(demo_argv(work, "--keep-serving"), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, cwd=REPO)
+    try:
+        Lines(proc).wait_for("[demo] serving", 600)
+        proc.kill()  # no cleanup code runs in the demo
+        proc.wait(10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert wait_gone(str(work), 30.0) == []
