@@ -105,13 +105,9 @@ class Daemon:
     def start(self) -> Daemon:
         s = self.settings
         if self.store is None:
-            from storage import open_map_store
+            from storage import open_map_store_from
 
-            self.store = open_map_store(
-                s.storage.database_url,
-                keep_last_frames=getattr(s.storage, "keep_last_frames", None),
-                busy_timeout_s=getattr(s.storage, "busy_timeout_s", 30.0),
-            )
+            self.store = open_map_store_from(s.storage)
             log.info("map store: %s", s.storage.database_url)
         if self.processor is None:
             from service.mapper import Mapper

@@ -17,6 +17,7 @@ from tests.service._daemon import DaemonProcess  # noqa: E402
 from tests.service._sequence import write_sequence  # noqa: E402
 
 pytestmark = pytest.mark.timeout(240)
+TOML = "[ingest]\nqueue_size = 100\n"  # replay --fps 0 floods: keep every frame
 
 
 def _replay(listing, endpoint, *extra):
@@ -29,7 +30,7 @@ def test_replay_builds_the_map_and_a_restart_continues_it(tmp_path):
     run1 = write_sequence(tmp_path / "run1", "aaaabbbb")
     run2 = write_sequence(tmp_path / "run2", "cccc")
 
-    d = DaemonProcess(tmp_path, url).start()
+    d = DaemonProcess(tmp_path, url, toml=TOML).start()
     try:
         with open_session(client_settings(d.endpoint)) as s:
             d.wait_ready(s)
@@ -55,12 +56,12 @@ def test_replay_builds_the_map_and_a_restart_continues_it(tmp_path):
         assert store.count_places() == 2
         art1 = store.load_art_state()
         places1 = [p.id for p in store.list_places()]
-        assert store.robot_state("r1").last_seq == 7
+        assert store.robot_state("r1").last_place_id == places1[-1]
     finally:
         store.close()
     assert art1 is not None
 
-    d2 = DaemonProcess(tmp_path, url).start()
+    d2 = DaemonProcess(tmp_path, url, toml=TOML).start()
     try:
         with open_session(client_settings(d2.endpoint)) as s:
             first = d2.wait_ready(s)
@@ -77,7 +78,7 @@ def test_replay_builds_the_map_and_a_restart_continues_it(tmp_path):
     try:
         places2 = [p.id for p in store.list_places()]
         assert places2[:2] == places1 and len(places2) == 3
-        assert store.robot_state("r1").last_seq == 11
+        assert store.robot_state("r1").last_place_id == places2[-1]
         art2 = store.load_art_state()
     finally:
         store.close()
