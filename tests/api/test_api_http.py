@@ -394,3 +394,25 @@ def test_http_server_binds_loopback(ro_queries):
         srv.stop()
     with pytest.raises(httpx.ConnectError):
         httpx.get(f"{srv.url}/api/v1/info", timeout=2)
+
+
+def test_real_settings_token_and_limits(rw_store, gen, monkeypatch):
+    """``service.config`` settings drive the api: the token from SEMSLAM_HTTP__API_TOKEN, the image limit."""
+    from service.config import load_settings
+
+    monkeypatch.setenv("SEMSLAM_HTTP__API_TOKEN", "from-env")
+    s = load_settings(http={"max_lookup_image_bytes": 5000, "port": 0})
+    q = MapQueries(rw_store, None, s)
+    assert q.api_token == "from-env" and q.max_image_bytes == 5000
+    assert "from-env" not in repr(s.http)  # a SecretStr: not printed in logs
+    c = TestClient(create_app(q, s))
+    r = c.put(f"/api/v1/places/{gen.places[1]}/label", json={"label": "env"},
+              headers={"Authorization": "Bearer from-env"})
+    assert r.status_code == 200 and r.json()["label"] == "env"
+    r = c.post("/api/v1/lookup", content=b"\xff\xd8\xff" + b"\x00" * 6000)
+    assert r.status_code == 413 and r.json()["message"] == "the lookup image is 6003 bytes; the limit is 5000 bytes"
+    srv = HttpServer(q, s).start()
+    try:
+        assert srv.host == "127.0.0.1" and srv.port > 0
+    finally:
+        srv.stop()
