@@ -9,9 +9,14 @@ For 1 and 4 robots:
     stamp in the frame's attachment (same clock: one machine), p50 / p99.
 
 Frames: a simulated indoor tour (simulator.generate_tour), JPEG-encoded once up front so that publishing costs
-little CPU. The daemon runs the real mapper on a fresh SQLite map in a temporary folder.
+little CPU. Processors (--processors, each in its own daemon process):
+  * mapper: `semslam serve` as shipped, the real service.mapper.Mapper on a fresh SQLite map (temporary folder);
+  * core:   the same daemon (service.daemon.Daemon) with the thesis pipeline only (SemanticPipeline.step: no
+            revisit detection, no database), to show what the ingest path + core pipeline sustain;
+  * decode: the same daemon with a processor that does nothing after decoding: the ingest path's own capacity
+            (Zenoh receive, checks, queues, JPEG decode, event publishing).
 
-    .venv/bin/python benchmarks/bench_ingest.py [--seconds 15] [--workers 2] [--load 0.7]
+    .venv/bin/python benchmarks/bench_ingest.py [--seconds 15] [--workers 2] [--load 0.7] [--processors ...]
 """
 
 from __future__ import annotations
@@ -67,7 +72,56 @@ def stats(session) -> dict | None:
     return None
 
 
-def start_daemon(tmp: Path, port: int, workers: int) -> subprocess.Popen:
+class _Outcome:
+    def __init__(self, robot_id, seq, stamp, new_place=False, similarity=0.0, place_id=0):
+        self.robot_id, self.seq, self.stamp = robot_id, seq, stamp
+        self.new_place, self.similarity, self.place_id = new_place, similarity, place_id
+        self.frame_id = self.revisit = None
+        self.candidates, self.timings_ms = [], {}
+
+
+class DecodeOnly:
+    def process_frame(self, robot_id, image, seq, stamp, source=None):
+        return _Outcome(robot_id, seq, stamp)
+
+
+class CoreOnly:
+    """The thesis pipeline without revisit detection or storage (one lock, as the Mapper has)."""
+
+    def __init__(self):
+        from semslam_core.pipeline import CoreConfig, SemanticPipeline
+
+        self.pipe = SemanticPipeline(CoreConfig())
+        self.lock = threading.Lock()
+
+    def process_frame(self, robot_id, image, seq, stamp, source=None):
+        with self.lock:
+            d = self.pipe.step(image).decision
+        return _Outcome(robot_id, seq, stamp, d.new_place, d.similarity)
+
+
+class _NullStore:
+    def count_places(self):
+        return 0
+
+    def close(self):
+        pass
+
+
+def serve_with(kind: str, config: str) -> int:
+    """The daemon process of the core / decode rows: service.daemon.Daemon with another processor."""
+    import signal
+
+    from service.config import load_settings
+    from service.daemon import Daemon
+
+    d = Daemon(load_settings(config), processor=CoreOnly() if kind == "core" else DecodeOnly(), store=_NullStore())
+    signal.signal(signal.SIGTERM, lambda *_: d.request_stop())
+    d.start()
+    return d.run()
+
+
+def start_daemon(tmp: Path, port: int, workers: int, kind: str = "mapper") -> subprocess.Popen:
     cfg = tmp / f"bench-{port}.toml"
     cfg.write_text(
         f'[storage]\ndatabase_url = "sqlite:///{tmp / f"bench-{port}.db"}"\n'
@@ -75,8 +129,10 @@ def start_daemon(tmp: Path, port: int, workers: int) -> subprocess.Popen:
         f'[ingest]\nworkers = {workers}\nqueue_size = 4\n[daemon]\nstats_log_interval_s = 0\n'
     )
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(REPO), os.environ.get("PYTHONPATH")]))}
-    return subprocess.Popen([sys.executable, "-m", "service.cli", "serve", "-c", str(cfg)], cwd=tmp, env=env,
-                            stdout=open(tmp / f"bench-{port}.log", "wb"), stderr=subprocess.STDOUT)
+    cmd = [sys.executable, "-m", "service.cli", "serve", "-c", str(cfg)] if kind == "mapper" else [
+        sys.executable, str(Path(__file__).resolve()), "--serve-with", kind, str(cfg)]
+    return subprocess.Popen(cmd, cwd=tmp, env=env, stdout=open(tmp / f"bench-{port}.log", "wb"),  # noqa: SIM115
+                            stderr=subprocess.STDOUT)
 
 
 def publish(session, robot: str, frames: list[bytes], rate: float | None, stop: threading.Event, sent: list[int],
@@ -156,16 +212,21 @@ def main() -> int:
     ap.add_argument("--workers", type=int, default=2, help="daemon processing workers (default 2)")
     ap.add_argument("--load", type=float, default=0.7, help="latency phase rate as a fraction of throughput")
     ap.add_argument("--window", type=int, default=3, help="frames in flight per robot, throughput phase")
+    ap.add_argument("--processors", nargs="+", default=["mapper", "core", "decode"],
+                    choices=("mapper", "core", "decode"), help="daemon processors to measure (default: all three)")
+    ap.add_argument("--serve-with", nargs=2, metavar=("KIND", "CONFIG"), help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.serve_with:
+        return serve_with(*args.serve_with)
     with tempfile.TemporaryDirectory(prefix="semslam-bench-") as td:
         tmp = Path(td)
         frames = make_frames(tmp)
         print(f"{len(frames)} frames 640x480 JPEG q90, mean {np.mean([len(f) for f in frames]) / 1024:.0f} KiB; "
               f"{os.cpu_count()} CPUs; daemon workers {args.workers}")
         rows = []
-        for n_robots in (1, 4):
+        for kind, n_robots in [(k, n) for k in args.processors for n in (1, 4)]:
             port = free_port()
-            daemon = start_daemon(tmp, port, args.workers)
+            daemon = start_daemon(tmp, port, args.workers, kind)
             try:
                 with open_session(client_settings(f"tcp/127.0.0.1:{port}")) as session:
                     deadline = time.monotonic() + 90
@@ -178,19 +239,20 @@ def main() -> int:
                     flood = phase(session, robots, frames, args.seconds, None, args.window)
                     rate = max(flood["fps"] * args.load / n_robots, 0.5)
                     paced = phase(session, robots, frames, args.seconds, rate)
-                    rows.append((n_robots, flood, paced, rate))
+                    rows.append((kind, n_robots, flood, paced, rate))
             finally:
                 daemon.terminate()
                 daemon.wait(30)
         print()
-        print("robots | sustained frames/s | closed-loop p50 ms | dropped | paced rate/s | events | "
-              "frame->event p50 ms | p99 ms | processing p50 ms")
-        for n, flood, paced, rate in rows:
-            print(f"{n:6d} | {flood['fps']:18.1f} | {flood['p50']:18.1f} | {flood['dropped']:7d} | "
-                  f"{rate * n:12.1f} | {paced['events']:6d} | {paced['p50']:19.1f} | {paced['p99']:6.1f} | "
-                  f"{paced['processing_p50']}")
-        best = max(r[1]["fps"] for r in rows)
-        print(f"\ngoal >= 60 frames/s in total: {'met' if best >= 60 else 'NOT met'} (best {best:.1f} frames/s)")
+        print("| processor | robots | sustained frames/s | closed-loop latency p50 ms | paced at frames/s | "
+              "frame->event p50 ms | p99 ms | processing p50 ms |")
+        print("|---|---|---|---|---|---|---|---|")
+        for kind, n, flood, paced, rate in rows:
+            print(f"| {kind} | {n} | {flood['fps']:.1f} | {flood['p50']:.1f} | {rate * n:.1f} | {paced['p50']:.1f} | "
+                  f"{paced['p99']:.1f} | {paced['processing_p50']} |")
+        for kind in args.processors:
+            best = max(r[2]["fps"] for r in rows if r[0] == kind)
+            print(f"{kind}: goal >= 60 frames/s in total {'met' if best >= 60 else 'NOT met'} (best {best:.1f})")
     return 0
 
 
