@@ -22,7 +22,7 @@ from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
 import numpy as np
-from sqlalchemy import Engine, create_engine, delete, event, func, inspect, select, text, update
+from sqlalchemy import Engine, case, create_engine, delete, event, func, inspect, select, text, update
 from sqlalchemy.engine import make_url
 from sqlalchemy.exc import DBAPIError, OperationalError
 from sqlalchemy.orm import Session as OrmSession
@@ -170,6 +170,7 @@ class MapStore:
         self._writer_thread: int | None = None
         self._stmt_cache: dict[tuple, Any] = {}
         self._place_robots: set[tuple[int, str]] = set()  # (place, robot) pairs known to be stored
+        self._robots: set[str] = set()  # robot rows known to be stored
         self._graph = None
         self._graph_lock = threading.Lock()
         self._commit_listeners: list[Callable[[int], None]] = []
@@ -309,6 +310,7 @@ class MapStore:
         if len(self._place_robots) > 200_000:
             self._place_robots.clear()
         self._place_robots |= batch.place_robots
+        self._robots |= batch.robots
         return batch.rev
 
     def _cancel_timer(self) -> None:
@@ -639,6 +641,7 @@ class _Batch:
         self.started = time.monotonic()
         self.art: dict[str, dict[str, Any]] = {}
         self.place_robots: set[tuple[int, str]] = set()
+        self.robots: set[str] = set()
         self.writers: list[Writer] = []
 
     def add(self, w: Writer) -> None:
@@ -646,6 +649,7 @@ class _Batch:
         self.rev = w.rev if w.rev is not None else self.rev
         self.art.update(w._art_pending)
         self.place_robots |= w._place_robots_new
+        self.robots |= w._robots_new
         self.writers.append(w)
 
 
@@ -665,6 +669,8 @@ class Writer:
         self._frame_places: set[int] = set()
         self._art_pending: dict[str, dict[str, Any]] = {}
         self._place_robots_new: set[tuple[int, str]] = set()
+        self._robot_updates: dict[str, dict[str, Any]] = {}
+        self._robots_new: set[str] = set()
         self._closed = False
         self._committed = False
 
@@ -682,6 +688,7 @@ class Writer:
         return self.rev
 
     def _finish(self) -> None:
+        self._write_robot_updates()
         keep = self._store.keep_last_frames
         if keep is not None and self._frame_places:
             self.pruned.extend(self._prune(sorted(self._frame_places), keep))
@@ -693,15 +700,27 @@ class Writer:
             return
         self._s.execute(self._store._upsert_stmt(model, tuple(keys), tuple(update_cols or ())), values)
 
-    def _ensure_robot(self, robot_id: str, stamp: float) -> S.Robot:
+    def _ensure_robot(self, robot_id: str, stamp: float) -> dict[str, Any]:
+        """Make sure the robot row exists; returns its pending update (written once, at the end of the block)."""
         if not isinstance(robot_id, str) or not robot_id or len(robot_id) > 128:
             raise ValueError(f"robot id must be a non-empty string of at most 128 characters, got {robot_id!r}")
-        robot = self._s.get(S.Robot, robot_id)
-        if robot is None:  # insert-or-nothing: another process may be adding the same robot right now
-            self._upsert(S.Robot, [{"id": robot_id, "first_seen": stamp, "last_seen": stamp}], ["id"], None)
-            robot = self._s.get(S.Robot, robot_id)
-        robot.last_seen = max(robot.last_seen, stamp)
-        return robot
+        u = self._robot_updates.get(robot_id)
+        if u is None:
+            if robot_id not in self._store._robots and robot_id not in self._batch.robots:
+                # insert-or-nothing: another process may be adding the same robot; rows are never deleted
+                self._upsert(S.Robot, [{"id": robot_id, "first_seen": stamp, "last_seen": stamp}], ["id"], None)
+                self._robots_new.add(robot_id)
+            u = self._robot_updates[robot_id] = {"last_seen": stamp}
+        u["last_seen"] = max(u["last_seen"], stamp)
+        return u
+
+    def _write_robot_updates(self) -> None:
+        R = S.Robot
+        for robot_id, u in self._robot_updates.items():
+            values: dict[str, Any] = {k: v for k, v in u.items() if k != "last_seen"}
+            values["last_seen"] = case((R.last_seen < u["last_seen"], u["last_seen"]), else_=R.last_seen)
+            self._s.execute(update(R).where(R.id == robot_id).values(**values))
+        self._robot_updates.clear()
 
     def _place(self, place_id: int) -> S.Place:
         p = self._s.get(S.Place, place_id)
@@ -717,7 +736,7 @@ class Writer:
         sess = S.Session(robot_id=robot_id, started=started)
         self._s.add(sess)
         self._s.flush()
-        robot.last_session_id = sess.id
+        robot["last_session_id"] = sess.id
         return sess.id
 
     def end_session(self, session_id: int, ended: float | None = None) -> None:
@@ -738,7 +757,7 @@ class Writer:
         self._s.flush()
         self._upsert(S.PlaceRobot, [{"place_id": p.id, "robot_id": robot_id}], ["place_id", "robot_id"], None)
         self._place_robots_new.add((p.id, robot_id))
-        robot.last_place_id = p.id
+        robot["last_place_id"] = p.id
         return p.id
 
     def touch_place(self, place_id: int, stamp: float, *, robot_id: str | None = None, visit: bool = False) -> None:
@@ -753,7 +772,7 @@ class Writer:
         p.rev = rev
         if robot_id is not None:
             robot = self._ensure_robot(robot_id, stamp)
-            robot.last_place_id = place_id
+            robot["last_place_id"] = place_id
             key = (place_id, robot_id)
             # place_robot rows are never deleted, so a remembered pair needs no statement
             if key not in self._store._place_robots and key not in self._batch.place_robots:
@@ -820,11 +839,9 @@ class Writer:
         self._s.flush()
         for name, data in frame.vectors.items():
             self._s.add(S.FrameVector(frame_id=f.id, channel=name, data=bytes(data)))
-        robot.last_frame_id = f.id
-        robot.last_seq = int(frame.seq)
-        robot.last_place_id = place.id
+        robot.update(last_frame_id=f.id, last_seq=int(frame.seq), last_place_id=place.id)
         if frame.session_id is not None:
-            robot.last_session_id = frame.session_id
+            robot["last_session_id"] = frame.session_id
         self._frame_places.add(place.id)
         return f.id
 
