@@ -153,6 +153,9 @@ class IngestSettings(_Section):
         64, ge=1, le=100_000, description="Zenoh ring channel between the network and the receive thread"
     )
     workers: int = Field(2, ge=1, le=64, description="processing threads (one robot is never processed by two at once)")
+    max_queued_bytes: int = Field(
+        256 * 1024 * 1024, ge=1024, description="payload bytes waiting in all robot queues together (drops beyond)"
+    )
     max_payload_bytes: int = Field(16 * 1024 * 1024, ge=1024, description="larger payloads are rejected (16 MiB)")
     max_image_pixels: int = Field(4096 * 4096, ge=1, description="decoded width x height above this is rejected")
     max_robots: int = Field(256, ge=1, description="frames from further robot ids are rejected")

@@ -4,10 +4,11 @@
   ``RingChannel`` (the network thread never waits on us: a full ring drops its oldest sample) drained by its own
   thread. The thread only checks the frame (``frame_decoding.check_*``: no pixel decoding) and offers it.
 * ``FrameQueues``: one bounded queue per robot with an explicit full-queue policy (``drop_oldest`` keeps the
-  newest; ``drop_newest`` keeps what is queued), every drop counted. ``ingest.workers`` threads take frames;
-  a robot is never in two workers at once, so each robot's frames are processed in order while robots are
-  independent. Workers decode (JPEG / PNG / raw -> BGR or grey uint8), call ``processor.process_frame`` and hand
-  the outcome to ``on_outcome`` (the daemon publishes the event).
+  newest; ``drop_newest`` keeps what is queued), every drop counted; one byte budget
+  (``ingest.max_queued_bytes``) over all queues bounds the memory whatever the number of robots.
+  ``ingest.workers`` threads take frames; a robot is never in two workers at once, so each robot's frames are
+  processed in order while robots are independent. Workers decode (JPEG / PNG / raw -> BGR or grey uint8), call
+  ``processor.process_frame`` and hand the outcome to ``on_outcome`` (the daemon publishes the event).
 * Rejections are counted by reason (``frame_decoding.REJECT_REASONS``) and logged at most once per reason per
   ``ingest.reject_log_interval_s``. Nothing on this path touches stored data before a frame is accepted.
 """
@@ -79,6 +80,7 @@ class FrameQueues:
         self._ready: deque[str] = deque()  # robots with queued frames and no worker on them
         self._busy: set[str] = set()
         self._queued = 0
+        self._queued_bytes = 0
         self._stopping = False
         self._accepting = True
         self._threads: list[threading.Thread] = []
@@ -106,10 +108,19 @@ class FrameQueues:
                 self.stats.on_dropped(frame.robot_id, "queue_full")
                 if self.settings.queue_policy == "drop_newest":
                     return False
-                q.popleft()
+                self._queued_bytes -= q.popleft().nbytes
                 self._queued -= 1
+            # one budget for all queues: make room from this robot's own queue first (under drop_oldest)
+            while self._queued_bytes + frame.nbytes > self.settings.max_queued_bytes:
+                if not q or self.settings.queue_policy == "drop_newest":
+                    self.stats.on_dropped(frame.robot_id, "memory_budget")
+                    return False
+                self._queued_bytes -= q.popleft().nbytes
+                self._queued -= 1
+                self.stats.on_dropped(frame.robot_id, "memory_budget")
             q.append(frame)
             self._queued += 1
+            self._queued_bytes += frame.nbytes
             self.stats.queue_depth = self._queued
             if frame.robot_id not in self._busy and frame.robot_id not in self._ready:
                 self._ready.append(frame.robot_id)
@@ -136,6 +147,7 @@ class FrameQueues:
             rid = self._ready.popleft()
             frame = self._queues[rid].popleft()
             self._queued -= 1
+            self._queued_bytes -= frame.nbytes
             self.stats.queue_depth = self._queued
             self._busy.add(rid)
             return frame
@@ -200,6 +212,7 @@ class FrameQueues:
                     self.stats.on_dropped(rid, "shutdown", len(q))
                     q.clear()
             self._queued = 0
+            self._queued_bytes = 0
             self.stats.queue_depth = 0
             self._ready.clear()
             self._cond.notify_all()

@@ -4,6 +4,7 @@ SIGTERM then restart continues the same map."""
 from __future__ import annotations
 
 import json
+import signal
 import time
 
 import pytest
@@ -69,7 +70,7 @@ def test_replay_builds_the_map_and_a_restart_continues_it(tmp_path):
             assert _replay(run2, d2.endpoint, "--start-seq", "8") == 0
             snap = d2.wait_processed(s, 4)
         assert snap["processed"] == 4 and snap["places"] == 3 and snap["new_places"] == 1
-        code, seconds = d2.stop()
+        code, seconds = d2.stop(signal.SIGINT)  # Ctrl-C behaves like SIGTERM
     finally:
         d2.kill()
     assert code == 0 and seconds < 5

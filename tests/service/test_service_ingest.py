@@ -193,3 +193,24 @@ def test_receiver_over_zenoh_counts_every_frame():
     assert snap["processed"] == 20
     assert snap["rejected"] == {"corrupt_image": 20, "empty_payload": 1, "unknown_encoding": 1}
     assert [s for _, s, _ in proc.calls] == list(range(20))
+
+
+def test_memory_budget_over_all_queues():
+    proc = FakeProcessor()
+    proc.gate.clear()
+    frame_bytes = _frame("a", 0).nbytes
+    q, stats = _queues(proc, queue_size=100, workers=1, max_queued_bytes=max(1024, 3 * frame_bytes))
+    q.start()
+    q.offer(_frame("a", 0))
+    while not proc.active.get("a"):
+        time.sleep(0.005)
+    for seq in range(1, 4):
+        q.offer(_frame("a", seq))
+    q.offer(_frame("b", 0))  # no room and b has nothing queued: the new frame is dropped
+    for seq in range(4, 6):
+        q.offer(_frame("a", seq))  # a makes room from its own queue
+    proc.gate.set()
+    assert q.wait_idle(10)
+    q.stop()
+    assert [(r, s) for r, s, _ in proc.calls] == [("a", 0), ("a", 3), ("a", 4), ("a", 5)]
+    assert stats.snapshot()["dropped"] == {"memory_budget": 3}
