@@ -160,7 +160,8 @@ def main() -> int:
     ap.add_argument("--only", choices=("writes", "load"), default=None, help="run one half only")
     a = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="semslam_bench_"))
-    print(f"storage benchmark on {os.cpu_count()} cores, {time.strftime('%Y-%m-%d %H:%M:%S')}")
+    print(f"storage benchmark on {os.cpu_count()} cores, {time.strftime('%Y-%m-%d %H:%M:%S')}, load average "
+          f"{os.getloadavg()[0]:.1f} at start")
     for backend in a.backends.split(","):
         pg_name = None
         if backend == "sqlite":
@@ -181,6 +182,7 @@ def main() -> int:
         finally:
             if pg_name:
                 _drop_pg(pg_name)
+    print(f"load average {os.getloadavg()[0]:.1f} at the end")
     return 0
 
 

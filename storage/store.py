@@ -205,33 +205,43 @@ class MapStore:
         self.close()
 
     def _prepare(self, create: bool) -> None:
+        # an existing map opens with a read transaction only (no write lock: `semslam export` beside a daemon)
+        with self._read_engine.connect() as conn:
+            if self._check_schema(conn):
+                return
         with self._write_engine.begin() as conn:
             if self.dialect == "postgresql":  # two daemons opening a fresh database at once: one creates it
                 conn.execute(text("SELECT pg_advisory_xact_lock(7412093)"))
-            names = set(inspect(conn).get_table_names())
-            ours = set(S.TABLES)
-            if "schema_version" in names:
-                versions = [r[0] for r in conn.execute(select(S.SchemaVersion.version))]
-                if versions != [S.SCHEMA_VERSION]:
-                    found = max(versions) if versions else "none"
-                    raise SchemaVersionError(
-                        f"{self.url}: map schema version {found}, but this software ({SOFTWARE}) reads version "
-                        f"{S.SCHEMA_VERSION} only; open it with a matching semslam version (no migration from "
-                        f"{found} to {S.SCHEMA_VERSION} exists)")
-                missing = ours - names
-                if missing:
-                    raise SchemaVersionError(f"{self.url}: schema version {S.SCHEMA_VERSION} but tables "
-                                             f"{sorted(missing)} are missing: damaged map")
+            if self._check_schema(conn):
                 return
-            if names & ours:
-                raise SchemaVersionError(f"{self.url}: has tables {sorted(names & ours)} but no schema_version "
-                                         "table: not a map this software made")
             if not create:
                 raise StorageError(f"{self.url}: no semslam map there (open with create=True to make one)")
             S.Base.metadata.create_all(conn)
             conn.execute(S.SchemaVersion.__table__.insert().values(
                 version=S.SCHEMA_VERSION, created_at=time.time(), software=SOFTWARE))
             conn.execute(S.ChangeCounter.__table__.insert().values(id=1, value=0))
+
+    def _check_schema(self, conn) -> bool:
+        """True for a map of this schema version, False for no map; raises for anything else."""
+        names = set(inspect(conn).get_table_names())
+        ours = set(S.TABLES)
+        if "schema_version" in names:
+            versions = [r[0] for r in conn.execute(select(S.SchemaVersion.version))]
+            if versions != [S.SCHEMA_VERSION]:
+                found = max(versions) if versions else "none"
+                raise SchemaVersionError(
+                    f"{self.url}: map schema version {found}, but this software ({SOFTWARE}) reads version "
+                    f"{S.SCHEMA_VERSION} only; open it with a matching semslam version (no migration from "
+                    f"{found} to {S.SCHEMA_VERSION} exists)")
+            missing = ours - names
+            if missing:
+                raise SchemaVersionError(f"{self.url}: schema version {S.SCHEMA_VERSION} but tables "
+                                         f"{sorted(missing)} are missing: damaged map")
+            return True
+        if names & ours:
+            raise SchemaVersionError(f"{self.url}: has tables {sorted(names & ours)} but no schema_version "
+                                     "table: not a map this software made")
+        return False
 
     # ------------------------------------------------------------------ writing
     @contextlib.contextmanager

@@ -56,6 +56,10 @@ def test_touch_place_visits_and_robots(store):
     p = store.get_place(pid)
     assert (p.first_seen, p.last_seen, p.visit_count, p.robots) == (5.0, 9.0, 2, ("r1", "r2"))
     assert store.robot_state("r2").last_place_id == pid
+    with store.write() as w:
+        w.touch_place(pid, 3.0, robot_id="r2")  # an older stamp moves nothing back
+    assert store.robot_state("r2").last_seen == 9.0 and store.get_place(pid).last_seen == 9.0
+    assert store.robot_state("r1").first_seen == 5.0
 
 
 def test_edges_roundtrip_dedupe_and_remove(store):
