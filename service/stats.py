@@ -54,13 +54,20 @@ class RobotStats:
     received_times: deque = field(default_factory=deque)
 
 
+def _stamp(times: deque, now: float) -> None:
+    """Append ``now``, forgetting stamps older than the rate window (and beyond 20,000 entries)."""
+    times.append(now)
+    while times and (now - times[0] > _RATE_WINDOW_S or len(times) > 20_000):
+        times.popleft()
+
+
 def _rate(times: deque, now: float) -> float:
+    """Events per second over the stamps kept (the last 10 s)."""
     while times and now - times[0] > _RATE_WINDOW_S:
         times.popleft()
-    if not times:
-        return 0.0
-    span = max(now - times[0], 1.0) if len(times) > 1 else _RATE_WINDOW_S
-    return len(times) / span
+    if len(times) < 2:
+        return len(times) / _RATE_WINDOW_S
+    return (len(times) - 1) / max(times[-1] - times[0], 1e-3)
 
 
 class Stats:
@@ -97,9 +104,7 @@ class Stats:
                 return
             r = self._robot(robot_id)
             r.received += 1
-            r.received_times.append(time.monotonic())
-            if len(r.received_times) > 100_000:
-                r.received_times.popleft()
+            _stamp(r.received_times, time.monotonic())
 
     def on_sequence(self, robot_id: str, seq: int) -> None:
         """Note an accepted frame's sequence number: a jump forward counts the frames that never arrived (lost
@@ -134,9 +139,7 @@ class Stats:
             r = self._robot(robot_id)
             r.processed += 1
             r.last_seq = seq
-            r.processed_times.append(time.monotonic())
-            if len(r.processed_times) > 100_000:
-                r.processed_times.popleft()
+            _stamp(r.processed_times, time.monotonic())
             if new_place:
                 self.new_places += 1
                 r.places += 1
