@@ -138,3 +138,18 @@ def test_ros2_rejections():
     assert _reason(fd.check_ros2, "r", "image", bayer, None, LIMITS, 0) == "unsupported_pixel_format"
     short = Image(Header(Time(1, 0), "cam"), 2, 2, "rgb8", 0, 6, bytes(11)).serialize()
     assert _reason(fd.check_ros2, "r", "image", short, None, LIMITS, 0) == "bad_cdr"
+
+
+def test_readme_publisher_example_matches_the_attachment_layout():
+    import re
+    import struct
+
+    import zenoh
+
+    from tests.conftest import REPO
+
+    doc = (REPO / "docs" / "readme" / "30-service.md").read_text()
+    assert 'struct.pack("<3sBQdIIB3x", b"SSF", 1, seq, time.time(), 0, 0, 0)' in doc
+    assert struct.pack("<3sBQdIIB3x", b"SSF", 1, 42, 12.5, 0, 0, 0) == fd.pack_attachment(42, 12.5)
+    conf = re.search(r"zenoh\.Config\.from_json5\('(.+?)'\s*\n\s*'(.+?)'\)", doc)
+    zenoh.Config.from_json5(conf.group(1) + conf.group(2))
