@@ -217,3 +217,79 @@ def parse_rmw_attachment(att) -> RmwAttachment:
 def build_rmw_attachment(seq: int, source_timestamp_ns: int, gid: bytes = bytes(16)) -> bytes:
     """The rmw_zenoh attachment for a publisher (used by tests and ``semslam replay --ros2``)."""
     return _RMW_ATTACHMENT.pack(seq, source_timestamp_ns, 16, gid.ljust(16, b"\0")[:16])
+
+
+# --- writing (robot side: `semslam replay --ros2`, tests) -----------------------------------------------------------
+
+
+class _Writer:
+    def __init__(self) -> None:
+        self.parts: list[bytes] = [b"\x00\x01\x00\x00"]  # CDR_LE encapsulation
+        self.pos = 0
+
+    def _put(self, b: bytes) -> None:
+        self.parts.append(b)
+        self.pos += len(b)
+
+    def _align(self, n: int) -> None:
+        pad = (-self.pos) % n
+        if pad:
+            self._put(bytes(pad))
+
+    def u32(self, v: int) -> None:
+        self._align(4)
+        self._put(struct.pack("<I", v))
+
+    def i32(self, v: int) -> None:
+        self._align(4)
+        self._put(struct.pack("<i", v))
+
+    def u8(self, v: int) -> None:
+        self._put(bytes((v,)))
+
+    def string(self, s: str) -> None:
+        b = s.encode("utf-8") + b"\0"
+        self.u32(len(b))
+        self._put(b)
+
+    def octets(self, b: bytes) -> None:
+        self.u32(len(b))
+        self._put(b)
+
+    def header(self, stamp: float, frame_id: str) -> None:
+        sec = int(np.floor(stamp))
+        self.i32(sec)
+        self.u32(min(int(round((stamp - sec) * 1e9)), 999_999_999))
+        self.string(frame_id)
+
+    def bytes(self) -> bytes:
+        return b"".join(self.parts)
+
+
+def serialize_image(image: np.ndarray, encoding: str, stamp: float, frame_id: str = "camera") -> bytes:
+    """``sensor_msgs/msg/Image`` CDR (little endian, with the encapsulation header) of an (H, W[, C]) array."""
+    if encoding not in PIXEL_FORMATS:
+        raise ValueError(f"unsupported image encoding {encoding!r}")
+    channels, depth = PIXEL_FORMATS[encoding]
+    arr = np.ascontiguousarray(image, dtype="<u2" if depth == 2 else np.uint8)
+    h, w = arr.shape[:2]
+    if (arr.shape[2] if arr.ndim == 3 else 1) != channels:
+        raise ValueError(f"{encoding} needs {channels} channel(s), got shape {arr.shape}")
+    wr = _Writer()
+    wr.header(stamp, frame_id)
+    wr.u32(h)
+    wr.u32(w)
+    wr.string(encoding)
+    wr.u8(0)
+    wr.u32(w * channels * depth)
+    wr.octets(arr.tobytes())
+    return wr.bytes()
+
+
+def serialize_compressed_image(data: bytes, fmt: str, stamp: float, frame_id: str = "camera") -> bytes:
+    """``sensor_msgs/msg/CompressedImage`` CDR (little endian, with the encapsulation header)."""
+    wr = _Writer()
+    wr.header(stamp, frame_id)
+    wr.string(fmt)
+    wr.octets(bytes(data))
+    return wr.bytes()

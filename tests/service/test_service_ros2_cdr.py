@@ -139,3 +139,23 @@ def test_rmw_attachment_round_trip():
         ros2_cdr.parse_rmw_attachment(att[:-1])
     with pytest.raises(ros2_cdr.CdrError):
         ros2_cdr.parse_rmw_attachment(att[:16] + b"\x08" + att[17:])
+
+
+@pytest.mark.parametrize("encoding", ["rgb8", "bgr8", "mono8", "mono16"])
+@pytest.mark.parametrize("frame_id", ["", "cam", "camera_optical_frame"])
+def test_serialize_image_is_what_pycdr2_reads(encoding, frame_id):
+    _, pixels = _image_msg(encoding, 5, 7)
+    buf = ros2_cdr.serialize_image(pixels, encoding, 1700000000.5, frame_id)
+    ref = Image.deserialize(buf)
+    assert (ref.height, ref.width, ref.encoding, ref.header.frame_id) == (5, 7, encoding, frame_id)
+    assert (ref.header.stamp.sec, ref.header.stamp.nanosec) == (1700000000, 500_000_000)
+    np.testing.assert_array_equal(ros2_cdr.image_array(ros2_cdr.parse_image(buf)), pixels)
+    assert buf == Image.deserialize(buf).serialize()  # byte-identical to pycdr2's own encoding
+
+
+def test_serialize_compressed_is_what_pycdr2_reads():
+    buf = ros2_cdr.serialize_compressed_image(b"\xff\xd8abc", "jpeg", 3.25, "c")
+    ref = CompressedImage.deserialize(buf)
+    assert (ref.format, ref.data, ref.header.frame_id) == ("jpeg", b"\xff\xd8abc", "c")
+    assert ref.header.stamp.nanosec == 250_000_000
+    assert buf == ref.serialize()
