@@ -22,6 +22,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--wait", type=float, default=10.0,
                         help="seconds to wait for a daemon subscribed to the frames (default 10)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    ros = parser.add_argument_group("ROS 2", "publish as a ROS 2 robot would (sensor_msgs in CDR) instead")
+    ros.add_argument("--ros2", metavar="TOPIC", help="ROS 2 topic, e.g. /robot1/camera/image_raw")
+    ros.add_argument("--ros2-transport", choices=("rmw_zenoh", "bridge"), default="rmw_zenoh",
+                     help="key and attachment of rmw_zenoh (default) or of zenoh-bridge-ros2dds")
+    ros.add_argument("--domain-id", type=int, default=0, help="ROS_DOMAIN_ID for rmw_zenoh keys (default 0)")
+    ros.add_argument("--bridge-namespace", default="", help="zenoh-bridge-ros2dds namespace")
+    ros.add_argument("--frame-id", default="camera", help="header.frame_id (default camera)")
 
 
 def encode_frame(image, fmt: str, quality: int = 90) -> tuple[bytes, str, int, int, int]:
@@ -43,6 +50,34 @@ def encode_frame(image, fmt: str, quality: int = 90) -> tuple[bytes, str, int, i
     if not ok:
         raise ValueError(f"cannot encode a {w}x{h} frame as {fmt}")
     return buf.tobytes(), enc, 0, 0, PixelFormat.NONE
+
+
+def ros2_key_and_message(args: argparse.Namespace) -> tuple[str, str]:
+    """(Zenoh key, "image" / "compressed") for ``--ros2``: raw frames go as Image (bgr8 / mono8), JPEG / PNG as
+    CompressedImage. rmw_zenoh keys end with the type hash; Humble's ``TypeHashNotSupported`` is used."""
+    from service.config import Ros2TopicSettings
+    from service.ingest import ros2_subscription
+
+    message = "image" if args.format == "raw" else "compressed"
+    t = Ros2TopicSettings(topic=args.ros2, message=message, transport=args.ros2_transport, domain_id=args.domain_id,
+                          bridge_namespace=args.bridge_namespace, robot_id=args.robot)
+    key = ros2_subscription(t).key
+    if key.endswith("/*"):
+        key = key[:-1] + "TypeHashNotSupported"
+    return key, message
+
+
+def ros2_payload(image, args: argparse.Namespace, message: str, seq: int, stamp: float) -> tuple[bytes, bytes | None]:
+    """(CDR payload, attachment) of one frame for ``--ros2``."""
+    from service import ros2_cdr
+
+    if message == "image":
+        payload = ros2_cdr.serialize_image(image, "mono8" if image.ndim == 2 else "bgr8", stamp, args.frame_id)
+    else:
+        data, _enc, _w, _h, _pf = encode_frame(image, args.format, args.quality)
+        payload = ros2_cdr.serialize_compressed_image(data, args.format, stamp, args.frame_id)
+    att = ros2_cdr.build_rmw_attachment(seq, int(stamp * 1e9)) if args.ros2_transport == "rmw_zenoh" else None
+    return payload, att
 
 
 def run(args: argparse.Namespace) -> int:
@@ -74,14 +109,22 @@ def run(args: argparse.Namespace) -> int:
                  "raw": zenoh.Encoding.APPLICATION_OCTET_STREAM}
     period = 1.0 / args.fps if args.fps > 0 else 0.0
     sent = 0
+    key = frames_key(args.robot)
+    message = None
+    if args.ros2:
+        try:
+            key, message = ros2_key_and_message(args)
+        except ValueError as exc:
+            print(f"semslam replay: {exc}", file=sys.stderr)
+            return 2
+    encoding = zenoh.Encoding.APPLICATION_CDR if message else encodings[args.format]
     with open_session(client_settings(connect, settings.zenoh)) as session:
-        pub = session.declare_publisher(frames_key(args.robot), encoding=encodings[args.format],
-                                        congestion_control=zenoh.CongestionControl.BLOCK)
+        pub = session.declare_publisher(key, encoding=encoding, congestion_control=zenoh.CongestionControl.BLOCK)
         deadline = time.monotonic() + args.wait
         while not pub.matching_status.matching and time.monotonic() < deadline:
             time.sleep(0.05)
         if not pub.matching_status.matching:
-            log.warning("no subscriber for %s after %.0f s: publishing anyway", frames_key(args.robot), args.wait)
+            log.warning("no subscriber for %s after %.0f s: publishing anyway", key, args.wait)
         total = None if args.loop else (min(len(source), args.limit) if args.limit else len(source))
         bar = tqdm(total=total, unit="frame", disable=args.no_progress, desc=f"{args.robot}")
         passes = itertools.count() if args.loop else range(1)
@@ -92,13 +135,18 @@ def run(args: argparse.Namespace) -> int:
                 for _i, _name, image in source:
                     if args.limit is not None and sent >= args.limit:
                         break
-                    payload, _enc, w, h, pf = encode_frame(image, args.format, args.quality)
                     if period:
                         delay = next_t - time.monotonic()
                         if delay > 0:
                             time.sleep(delay)
                         next_t = max(next_t + period, time.monotonic() - period)
-                    pub.put(payload, attachment=pack_attachment(seq, time.time(), w, h, pf))
+                    stamp = time.time()
+                    if message:
+                        payload, att = ros2_payload(image, args, message, seq, stamp)
+                    else:
+                        payload, _enc, w, h, pf = encode_frame(image, args.format, args.quality)
+                        att = pack_attachment(seq, stamp, w, h, pf)
+                    pub.put(payload, attachment=att)
                     seq += 1
                     sent += 1
                     bar.update(1)
@@ -110,5 +158,5 @@ def run(args: argparse.Namespace) -> int:
             bar.close()
             time.sleep(0.5)  # let the last frames leave before the session closes
             pub.undeclare()
-    print(f"published {sent} frame(s) to {frames_key(args.robot)}")
+    print(f"published {sent} frame(s) to {key}")
     return 0

@@ -60,3 +60,29 @@ def test_replay_formats(tmp_path, fmt):
 def test_replay_bad_arguments(tmp_path):
     assert cli.main(["replay", str(tmp_path / "nothing"), "--robot", "r1", "--no-progress"]) == 2
     assert cli.main(["replay", str(tmp_path), "--robot", "a/b", "--no-progress"]) == 2
+
+
+@pytest.mark.parametrize(
+    "transport,fmt,extra",
+    [("rmw_zenoh", "raw", []), ("rmw_zenoh", "jpeg", []), ("bridge", "png", ["--bridge-namespace", "bot1"])],
+)
+def test_replay_as_a_ros2_robot(tmp_path, transport, fmt, extra):
+    listing = write_sequence(tmp_path / "seq", "ab")
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    topic = {"topic": "/cam/image", "transport": transport, "robot_id": "rosbot",
+             "message": "image" if fmt == "raw" else "compressed", "bridge_namespace": "bot1" if extra else ""}
+    settings = load_settings(zenoh={"listen": [ep]}, http={"enabled": False}, daemon={"stats_log_interval_s": 0},
+                             ingest={"queue_size": 10, "native_frames": False, "ros2": [topic]})
+    proc = FakeProcessor()
+    d = Daemon(settings, processor=proc, store=_Store()).start()
+    try:
+        rc = cli.main(["replay", str(listing), "--robot", "rosbot", "--fps", "50", "--connect", ep, "--no-progress",
+                       "--format", fmt, "--ros2", "/cam/image", "--ros2-transport", transport, *extra])
+        assert rc == 0
+        assert d.queues.wait_idle(10)
+    finally:
+        d.request_stop()
+        d.run()
+    assert d.stats.snapshot()["rejected_total"] == 0
+    seqs = [s for r, s, _ in proc.calls if r == "rosbot"]
+    assert seqs == [0, 1]  # rmw_zenoh: from the attachment; bridge: counted on arrival
