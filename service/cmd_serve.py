@@ -44,6 +44,7 @@ def run(args: argparse.Namespace) -> int:
     from service.daemon import Daemon
 
     log = logging.getLogger("semslam.daemon")
+    logging.getLogger("faiss.loader").setLevel(logging.WARNING)  # its CPU-feature probing is not news at info
     try:
         settings = load_settings(args.config, **_overrides(args))
     except ValueError as exc:

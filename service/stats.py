@@ -194,6 +194,7 @@ class Stats:
         lat = s["latency_ms"]["processing"]
         return (
             f"received={s['received']} processed={s['processed']} dropped={s['dropped_total']} "
-            f"rejected={s['rejected_total']} {s['rejected'] or ''} queued={s['queued']} places={s['places']} "
+            f"rejected={s['rejected_total']}{' ' + str(s['rejected']) if s['rejected'] else ''} "
+            f"missing={s['missing']} queued={s['queued']} places={s['places']} "
             f"revisits={s['revisits']} robots={len(s['robots'])} processing p50={lat['p50']} p99={lat['p99']} ms"
         )
