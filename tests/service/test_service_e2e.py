@@ -35,6 +35,8 @@ def test_replay_builds_the_map_and_a_restart_continues_it(tmp_path):
     try:
         with open_session(client_settings(d.endpoint)) as s:
             d.wait_ready(s)
+            alive = [str(r.ok.key_expr) for r in s.liveliness().get("semslam/v1/alive/*", timeout=2.0) if r.ok]
+            assert alive == ["semslam/v1/alive/e2e"]
             events = []
             sub = s.declare_subscriber(events_key("r1"), lambda x: events.append(json.loads(x.payload.to_bytes())))
             assert _replay(run1, d.endpoint) == 0
