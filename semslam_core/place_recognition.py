@@ -2,11 +2,14 @@
 
 Per robot, hypotheses are stored keyframes (index rows) with an accumulated score
 
-    H_t(j) = e_t(j) + gamma * max { w[s] H_{t-1}(p) : p of j's robot, s = rank(j) - rank(p) in 0..max_step }
+    H_t(j) = e_t(j) + gamma * max { w[|d|] H_{t-1}(p) : p of j's robot, d = (seq(j) - seq(p)) - (q_t - q_{t-1}),
+                                                      |d| <= max_step }
 
-where ``e_t(j)`` is the verified evidence of keyframe j for the current frame and ``rank`` counts a robot's stored
-keyframes. A robot moving along a route it has mapped before sees its hypothesis advance along that route's
-keyframes and accumulate; one odd frame adds one ``e`` and then decays by ``gamma`` per frame. Evidence:
+where ``e_t(j)`` is the verified evidence of keyframe j for the current frame, ``seq`` the stored keyframes'
+frame numbers and ``q_t`` the current frame's number: the hypothesis is expected to advance along the mapped
+route as far as the robot advanced since its previous frame (``d = 0``), give or take ``max_step`` frames.
+A robot moving along a route it has mapped before sees its hypothesis advance and accumulate; one odd frame adds
+one ``e`` and then decays by ``gamma`` per frame. Evidence:
 
     e = max(z_fused - z_floor, 0) / z_scale + max(inliers - inlier_floor, 0) / inlier_scale
 
@@ -25,7 +28,7 @@ import numpy as np
 class FilterConfig:
     gamma: float = 0.9
     max_step: int = 2
-    step_weights: tuple[float, ...] = (0.5, 1.0, 0.5)  # support factor per step 0..max_step along the route
+    step_weights: tuple[float, ...] = (1.0, 0.5, 0.5)  # support factor for |d| = 0, 1, 2, ... (last one repeats)
     z_floor: float = 2.0
     z_scale: float = 4.0
     inlier_floor: float = 10.0
@@ -45,6 +48,7 @@ class Hypotheses:
     rows: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     robot: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     rank: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    seq: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     score: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float64))
 
 
@@ -54,9 +58,11 @@ class TemporalFilter:
     def __init__(self, config: FilterConfig | None = None):
         self.config = config or FilterConfig()
         self.prev = Hypotheses()
+        self.query_seq: int | None = None
 
     def reset(self) -> None:
         self.prev = Hypotheses()
+        self.query_seq = None
 
     def predicted(self) -> list[tuple[int, int]]:
         """(robot code, rank) keyframes the strongest previous hypotheses move to (to be scored as candidates)."""
@@ -64,21 +70,25 @@ class TemporalFilter:
         if len(p.rows) == 0:
             return []
         top = np.argsort(-p.score)[:8]
-        return [(int(p.robot[i]), int(p.rank[i]) + d) for i in top for d in range(0, self.config.max_step + 1)]
+        return [(int(p.robot[i]), int(p.rank[i]) + d) for i in top for d in range(-1, self.config.max_step + 1)]
 
-    def support(self, robot: np.ndarray, rank: np.ndarray) -> np.ndarray:
+    def support(self, robot: np.ndarray, seq: np.ndarray, query_seq: int) -> np.ndarray:
         p = self.prev
-        if len(p.rows) == 0 or len(robot) == 0:
+        if len(p.rows) == 0 or len(robot) == 0 or self.query_seq is None:
             return np.zeros(len(robot))
-        step = rank[:, None] - p.rank[None, :]
-        ok = (robot[:, None] == p.robot[None, :]) & (step >= 0) & (step <= self.config.max_step)
+        d = np.abs((seq[:, None] - p.seq[None, :]) - (query_seq - self.query_seq))
+        ok = (robot[:, None] == p.robot[None, :]) & (d <= self.config.max_step)
         w = np.asarray(self.config.step_weights, np.float64)
-        factor = w[np.clip(step, 0, len(w) - 1)]
+        factor = w[np.minimum(d, len(w) - 1)]
         return np.where(ok, p.score[None, :] * factor, 0.0).max(axis=1)
 
-    def update(self, rows: np.ndarray, robot: np.ndarray, rank: np.ndarray, e: np.ndarray) -> np.ndarray:
+    def update(self, rows: np.ndarray, robot: np.ndarray, rank: np.ndarray, seq: np.ndarray, e: np.ndarray,
+               query_seq: int) -> np.ndarray:
         """Accumulated scores H for the candidate rows; they become the hypotheses of the next frame."""
-        h = np.asarray(e, np.float64) + self.config.gamma * self.support(robot, rank)
+        seq = np.asarray(seq, np.int64)
+        h = np.asarray(e, np.float64) + self.config.gamma * self.support(np.asarray(robot), seq, int(query_seq))
         keep = np.argsort(-h)[: self.config.keep]
-        self.prev = Hypotheses(np.asarray(rows)[keep], np.asarray(robot)[keep], np.asarray(rank)[keep], h[keep])
+        self.prev = Hypotheses(np.asarray(rows)[keep], np.asarray(robot)[keep], np.asarray(rank)[keep], seq[keep],
+                               h[keep])
+        self.query_seq = int(query_seq)
         return h

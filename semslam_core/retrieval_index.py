@@ -251,6 +251,9 @@ class RetrievalIndex:
     def robot_of(self, rows: np.ndarray) -> np.ndarray:
         return self._robot[rows]
 
+    def seq_of(self, rows: np.ndarray) -> np.ndarray:
+        return self._seq[rows]
+
     def rank_of(self, rows: np.ndarray) -> np.ndarray:
         return self._rank[rows]
 

@@ -169,7 +169,7 @@ class RevisitDetector:
         if len(rows) == 0:
             filt.reset()
             return Detection([], None)
-        h = filt.update(rows, self.index.robot_of(rows), self.index.rank_of(rows), e)
+        h = filt.update(rows, self.index.robot_of(rows), self.index.rank_of(rows), self.index.seq_of(rows), e, seq)
         return self._pack(rows, h, fused, inl, sem, k)
 
     def rank(self, vectors: KeyframeVectors, k: int = 5, exclude_key: int | None = None) -> Detection:

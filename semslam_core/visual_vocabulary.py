@@ -15,6 +15,10 @@ import numpy as np
 
 DESCRIPTOR_BYTES = 32  # ORB: 256 bits
 
+# Per frame the index sees a few hundred queries: OpenMP threads cost more than they give (measured 8x slower per
+# frame with faiss' default threads on the shared 2-core machine). One thread for the process' faiss calls.
+faiss.omp_set_num_threads(1)
+
 
 class VisualVocabulary:
     def __init__(self, new_word_distance: int = 40, max_words: int = 100_000):

@@ -1,0 +1,110 @@
+"""``semslam run-sequence SRC --out results.jsonl``: a frame sequence through the Mapper offline (no network).
+
+One JSON object per line per frame, in order::
+
+    {"frame": i, "source": "...", "place_id": p, "new_place": bool, "similarity": s,
+     "revisit": {"place_id": q, "frame": j, "score": x} | null,
+     "candidates": [{"frame": j, "place_id": q, "score": x}, ...]}
+
+``frame`` indices are 0-based positions in SRC; ``revisit.frame`` / ``candidates[].frame`` are the SRC positions
+of the stored frames that matched (frames stored by an earlier run on the same ``--db`` have no position in this
+SRC: they are reported as ``null`` with their ``frame_id``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+HELP = "run a frame sequence (directory, sequence.txt, glob, video) through the mapper; write JSONL results"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("src", help="directory (sorted file names), sequence.txt listing, glob, or video file")
+    parser.add_argument("--out", required=True, help="results file (JSON lines)")
+    parser.add_argument("--db", default=None, help="map database: a path (SQLite) or SQLAlchemy URL "
+                        "(default: a fresh in-memory map)")
+    parser.add_argument("--config", default=None, help="TOML settings file")
+    parser.add_argument("--robot", default="robot0", help="robot id the frames are attributed to")
+    parser.add_argument("--fps", type=float, default=10.0, help="stamp = index / fps (default 10)")
+    parser.add_argument("--limit", type=int, default=None, help="process only the first N frames")
+    parser.add_argument("--skip-unreadable", action="store_true",
+                        help="skip frames that cannot be read (with a warning) instead of stopping")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _url(db: str | None) -> str:
+    if db is None:
+        return "sqlite://"
+    return db if "://" in db else f"sqlite:///{db}"
+
+
+def run(args: argparse.Namespace) -> int:
+    import cv2
+    from tqdm import tqdm
+
+    from service.config import load_settings
+    from service.frame_source import FrameSourceError, open_frame_source
+    from service.mapper import Mapper
+    from storage import StorageError, open_map_store
+
+    cv2.setNumThreads(1)
+    try:
+        settings = load_settings(args.config)
+    except ValueError as exc:
+        print(f"semslam run-sequence: {exc}", file=sys.stderr)
+        return 2
+    try:
+        source = open_frame_source(args.src, skip_unreadable=args.skip_unreadable)
+    except FrameSourceError as exc:
+        print(f"semslam run-sequence: {exc}", file=sys.stderr)
+        return 2
+    try:
+        store = open_map_store(_url(args.db), keep_last_frames=settings.storage.keep_last_frames,
+                               busy_timeout_s=settings.storage.busy_timeout_s)
+    except StorageError as exc:
+        print(f"semslam run-sequence: {exc}", file=sys.stderr)
+        return 2
+    total = len(source) if args.limit is None else min(args.limit, len(source))
+    index_of: dict[int, int] = {}  # stored frame id -> position in SRC
+    mapper = Mapper(store, settings)
+    bar = tqdm(total=total, unit="frame", disable=args.no_progress or not sys.stderr.isatty(), file=sys.stderr)
+    try:
+        with open(args.out, "w") as out:
+            for i, name, image in source:
+                if i >= total:
+                    break
+                try:
+                    res = mapper.process_frame(args.robot, image, seq=i, stamp=i / args.fps, source=name)
+                except ValueError as exc:  # a bad frame: counted, reported, the run goes on
+                    print(f"semslam run-sequence: frame {i} ({name}): {exc}", file=sys.stderr)
+                    mapper.stats["errors"] += 1
+                    bar.update(1)
+                    continue
+                if res.frame_id is not None:
+                    index_of[res.frame_id] = i
+
+                def ref(fid: int) -> dict:
+                    j = index_of.get(fid)
+                    return {"frame": j} if j is not None else {"frame": None, "frame_id": fid}
+
+                line = {
+                    "frame": i, "source": name, "place_id": res.place_id, "new_place": res.new_place,
+                    "similarity": round(res.similarity, 4),
+                    "revisit": None if res.revisit is None else {
+                        "place_id": res.revisit.place_id, **ref(res.revisit.frame_id),
+                        "score": round(res.revisit.score, 4)},
+                    "candidates": [{**ref(c.frame_id), "place_id": c.place_id, "score": round(c.score, 4)}
+                                   for c in res.candidates],
+                }
+                out.write(json.dumps(line) + "\n")
+                bar.update(1)
+    finally:
+        bar.close()
+        mapper.close()
+        store.close()
+    s = mapper.stats
+    print(f"{s['frames']} frames, {s['places']} new places, {s['revisits']} revisits, {s['keyframes']} keyframes "
+          f"stored, {s['errors']} bad frames -> {args.out}", file=sys.stderr)
+    return 0

@@ -1,0 +1,408 @@
+"""The Mapper: the one place where the thesis pipeline, the location resolver, revisit detection and storage meet
+for each frame. The daemon and ``semslam run-sequence`` both go through it (docs/contracts.md).
+
+Per frame (one storage transaction):
+
+1. semantic description (patch signatures -> Fuzzy ART, learning online -> clusters -> semantic descriptor);
+2. the robot's location resolver (thesis 4.1.1): FIS similarity to the robot's reference frame -> new place?;
+3. revisit detection (semslam_core.revisit_detector): retrieval over the stored keyframes (the robot's last
+   ``revisit.recent_window`` frames excluded), geometric + temporal verification;
+4. the map: a verified revisit of place q (q not the robot's current place p) makes the frame join q, adds a
+   ``revisit`` edge p-q when the robot was not already following a known route (the loop-closure moment; while
+   it follows one, moving between known places adds ``traversal`` edges), makes q the robot's current place and
+   re-anchors the robot's resolver on q's reference frame; no place is created. Otherwise a new place (resolver)
+   gets a ``traversal`` edge from the previous place;
+5. keyframes: every frame that starts a place or is a verified revisit, plus every ``storage.frame_sample_every``-th
+   other frame (0: none), stored with their retrieval vectors and added to the retrieval index;
+6. short-term memory (ART state) and the visual vocabulary are saved (changed row blocks only), long-term memory
+   (patch memory) gets the best-fit patches of the categories the semantic description uses (thesis 3.1.2).
+
+On start the ART network, patch memory, visual vocabulary and retrieval index are restored from the store, and
+each robot's current place / reference frame from its robot state, so a restart continues the same map.
+One ART network and one map are shared by all robots; each robot has its own resolver, current place and
+temporal filter. Thread-safe: one internal lock around ``process_frame`` and ``lookup``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from semslam_core.fuzzy_art import FuzzyART
+from semslam_core.location_resolver import LocationResolver
+from semslam_core.patch_grid import PatchGrid, check_frame, patch_view, to_bgr_uint8
+from semslam_core.patch_memory import PatchMemory, PatchRecord
+from semslam_core.patch_signature import SignatureConfig
+from semslam_core.pipeline import CoreConfig, SemanticPipeline
+from semslam_core.place_recognition import FilterConfig
+from semslam_core.retrieval_descriptor import (
+    FeatureConfig,
+    Features,
+    dense_from_bytes,
+    dense_to_bytes,
+    terms_from_bytes,
+    terms_to_bytes,
+)
+from semslam_core.retrieval_index import ChannelWeights
+from semslam_core.revisit_detector import KeyframeVectors, RevisitConfig, RevisitDetector
+from semslam_core.semantic_descriptor import SemanticDescriptor
+from semslam_core.verification import GeometryConfig
+from semslam_core.visual_vocabulary import VisualVocabulary
+
+log = logging.getLogger(__name__)
+
+#: retrieval vector channels stored per keyframe (FrameRecord.vectors)
+CH_ORB, CH_WORDS, CH_GRADIENT, CH_LAYOUT, CH_META = "orb", "words", "gradient", "layout", "meta"
+VOCABULARY_SUFFIX = ":orb-vocabulary"
+
+
+@dataclass
+class RevisitMatch:
+    place_id: int
+    frame_id: int
+    score: float
+
+
+@dataclass
+class Candidate:
+    frame_id: int
+    place_id: int
+    score: float
+
+
+@dataclass
+class FrameOutcome:
+    robot_id: str
+    seq: int
+    stamp: float
+    place_id: int
+    new_place: bool
+    similarity: float
+    frame_id: int | None
+    revisit: RevisitMatch | None
+    candidates: list[Candidate]
+    timings_ms: dict[str, float]
+    kind: str | None = None  # stored frame kind ("place" / "revisit" / "sampled"), None when not kept
+
+
+@dataclass
+class LookupCandidate:
+    place_id: int
+    frame_id: int
+    score: float
+    verified: bool
+
+
+@dataclass
+class _Robot:
+    resolver: LocationResolver
+    place_id: int | None = None
+    session_id: int | None = None
+    frames: int = 0  # frames processed in this process
+    on_route: bool = False  # last frame was a verified revisit
+    last_seq: int | None = None
+
+
+def core_config(settings) -> CoreConfig:
+    c = settings.core
+    return CoreConfig(grid=PatchGrid(cols=c.grid_cols, rows=c.grid_rows),
+                      signature=SignatureConfig(channels=tuple(c.channels)), vigilance=c.vigilance,
+                      alpha=c.choice_alpha, beta=c.learning_beta, place_threshold=c.place_threshold,
+                      size_weight=c.size_weight, quadrant_weight=c.quadrant_weight,
+                      relationship_weight=c.relationship_weight)
+
+
+def revisit_config(settings) -> RevisitConfig:
+    r = settings.revisit
+    base = RevisitConfig()
+    return RevisitConfig(
+        features=FeatureConfig(target_width=r.orb_width, n_features=r.orb_features),
+        geometry=GeometryConfig(model=r.geometric_model, ransac_threshold=r.ransac_threshold),
+        filter=FilterConfig(gamma=r.gamma, max_step=r.max_step, threshold=r.threshold,
+                            step_weights=_step_weights(r.max_step, base.filter.step_weights)),
+        weights=ChannelWeights(r.words_weight, r.gradient_weight, r.layout_weight),
+        new_word_distance=r.new_word_distance, max_words=r.max_words, recent_window=r.recent_window,
+        retrieve_k=r.retrieve_k, verify_top=r.verify_top, semantic_weight=r.semantic_weight,
+        cache_size=r.cache_size)
+
+
+def _step_weights(max_step: int, default: tuple[float, ...]) -> tuple[float, ...]:
+    if max_step + 1 == len(default):
+        return default
+    # |d| = 0 (the robot advanced as far as on the mapped route) is the most likely, the others half as likely
+    return tuple(1.0 if s == 0 else 0.5 for s in range(max_step + 1))
+
+
+class Mapper:
+    def __init__(self, store, settings, *, owner: str = "default"):
+        self.store = store
+        self.settings = settings
+        self.owner = owner
+        self._lock = threading.RLock()
+        self.core = core_config(settings)
+        self.rcfg = revisit_config(settings)
+        self.sample_every = int(getattr(settings.storage, "frame_sample_every", 1) or 0)
+        self.stats = {"frames": 0, "keyframes": 0, "places": 0, "revisits": 0, "errors": 0}
+        art_state = store.load_art_state(owner)
+        art = FuzzyART.from_state(art_state) if art_state else None
+        if art is not None and art.dim != self.core.signature.dim:
+            raise ValueError(f"stored ART network has dim {art.dim}, the configured signature has "
+                             f"{self.core.signature.dim}: the map was made with other core settings")
+        self.memory = self._load_memory()
+        self.pipeline = SemanticPipeline(self.core, art, self.memory)
+        voc_state = store.load_art_state(owner + VOCABULARY_SUFFIX)
+        vocabulary = VisualVocabulary.from_state(voc_state) if voc_state else None
+        self.detector = RevisitDetector(self.rcfg, vocabulary, loader=self._load_keyframe,
+                                        fis=self.core.make_fis())
+        self._voc_saved = len(self.detector.vocabulary)
+        self._place_of: dict[int, int] = {}
+        self._robots: dict[str, _Robot] = {}
+        self._descriptors: dict[int, SemanticDescriptor] = {}  # reference frame descriptors, by place
+        self._restore_index()
+
+    # ------------------------------------------------------------------ restore
+    def _load_memory(self) -> PatchMemory:
+        mem = PatchMemory()
+        for cat, e in self.store.load_patch_memory(self.owner).items():
+            pixels = cv2.imdecode(np.frombuffer(e.pixels, np.uint8), cv2.IMREAD_UNCHANGED)
+            if pixels is None:
+                log.warning("patch memory: category %d has undecodable pixels; skipped", cat)
+                continue
+            mem.put(PatchRecord(int(cat), np.asarray(e.signature, np.float64), pixels, float(e.distance),
+                                e.source_frame_id))
+        return mem
+
+    def _restore_index(self) -> None:
+        """Rebuild the retrieval index from the stored keyframes' vectors, in frame-id order."""
+        chans = {}
+        for name in (CH_META, CH_WORDS, CH_GRADIENT, CH_LAYOUT):
+            chans[name] = {fid: (pid, data) for fid, pid, data in self.store.iter_retrieval_vectors(name)}
+        n = 0
+        for fid in sorted(chans[CH_META]):
+            pid, meta_b = chans[CH_META][fid]
+            meta = json.loads(meta_b.decode())
+            words = terms_from_bytes(chans[CH_WORDS][fid][1]) if fid in chans[CH_WORDS] else np.zeros(0, np.int64)
+            grad = dense_from_bytes(chans[CH_GRADIENT][fid][1]) if fid in chans[CH_GRADIENT] else None
+            layout = terms_from_bytes(chans[CH_LAYOUT][fid][1]) if fid in chans[CH_LAYOUT] else None
+            vec = KeyframeVectors(Features.empty(), words, grad, layout)
+            self.detector.index.add(meta["robot"], int(meta["seq"]), vec.query())
+            self.detector.keys.append(fid)
+            self.detector._row_of[fid] = len(self.detector.keys) - 1
+            self._place_of[fid] = pid
+            n += 1
+        if n:
+            log.info("retrieval index restored: %d keyframes, %d visual words", n, len(self.detector.vocabulary))
+
+    def _load_keyframe(self, frame_id: int):
+        try:
+            rec = self.store.get_frame(frame_id, vectors=True, thumbnail=False)
+        except Exception:  # pruned meanwhile / unreadable: no geometric check for it
+            return None
+        orb = rec.vectors.get(CH_ORB)
+        feats = Features.from_bytes(orb) if orb else Features.empty()
+        words = terms_from_bytes(rec.vectors[CH_WORDS]) if CH_WORDS in rec.vectors else np.zeros(0, np.int64)
+        desc = SemanticDescriptor.from_dict(rec.descriptor) if rec.descriptor else None
+        return feats, words, desc
+
+    def _robot(self, robot_id: str) -> _Robot:
+        r = self._robots.get(robot_id)
+        if r is not None:
+            return r
+        r = _Robot(LocationResolver(self.core.place_threshold, self.core.make_fis()))
+        state = self.store.robot_state(robot_id)
+        if state is not None and state.last_place_id is not None:
+            r.place_id = state.last_place_id
+            r.resolver.reset(self._reference_descriptor(state.last_place_id))
+        self._robots[robot_id] = r
+        return r
+
+    def _reference_descriptor(self, place_id: int) -> SemanticDescriptor | None:
+        if place_id in self._descriptors:
+            return self._descriptors[place_id]
+        try:
+            place = self.store.get_place(place_id)
+            if place.reference_frame_id is None:
+                return None
+            rec = self.store.get_frame(place.reference_frame_id, vectors=False, thumbnail=False)
+        except Exception:
+            return None
+        desc = SemanticDescriptor.from_dict(rec.descriptor) if rec.descriptor else None
+        if desc is not None:
+            self._descriptors[place_id] = desc
+        return desc
+
+    # ------------------------------------------------------------------ per frame
+    def process_frame(self, robot_id: str, image: np.ndarray, seq: int, stamp: float,
+                      source: str | None = None) -> FrameOutcome:
+        """One frame of ``robot_id`` through description, resolver, revisit detection and storage."""
+        from storage import FrameRecord
+
+        image = check_frame(image)
+        with self._lock:
+            t0 = time.perf_counter()
+            desc = self.pipeline.describe_frame(image, learn=True)
+            t1 = time.perf_counter()
+            rob = self._robot(robot_id)
+            decision = rob.resolver.update(desc.descriptor)
+            vectors = self.detector.describe(image, desc.category_grid, desc.descriptor, learn=True)
+            t2 = time.perf_counter()
+            det = self.detector.detect(robot_id, seq, vectors, k=5) if self.settings.revisit.enabled else None
+            t3 = time.perf_counter()
+            candidates = [Candidate(c.key, self._place_of.get(c.key, -1), c.score) for c in (det.candidates if det
+                                                                                            else [])]
+            revisit = None
+            if det is not None and det.revisit is not None and det.revisit.key in self._place_of:
+                m = det.revisit
+                revisit = RevisitMatch(self._place_of[m.key], m.key, m.score)
+            rob.frames += 1
+            new_place = False
+            edge: tuple[int, int, str, float | None] | None = None
+            prev_place = rob.place_id
+            if revisit is not None:
+                place_id = revisit.place_id
+                if prev_place is not None and prev_place != place_id:
+                    kind = "traversal" if rob.on_route else "revisit"
+                    edge = (prev_place, place_id, kind, revisit.score)
+                kind_frame = "revisit"
+            elif decision.new_place or prev_place is None:
+                new_place = True
+                place_id = -1  # assigned below
+                kind_frame = "place"
+            else:
+                place_id = prev_place
+                kind_frame = "sampled"
+            keep = kind_frame != "sampled" or (self.sample_every > 0 and rob.frames % self.sample_every == 0)
+            frame_id = None
+            with self.store.write() as w:
+                if rob.session_id is None:
+                    rob.session_id = w.begin_session(robot_id, stamp)
+                if new_place:
+                    place_id = w.add_place(robot_id, stamp)
+                    if prev_place is not None:
+                        edge = (prev_place, place_id, "traversal", None)
+                else:
+                    w.touch_place(place_id, stamp, robot_id=robot_id, visit=(revisit is not None
+                                                                            and place_id != prev_place))
+                if keep:
+                    rec = FrameRecord(robot_id=robot_id, seq=int(seq), stamp=float(stamp), place_id=place_id,
+                                      session_id=rob.session_id, kind=kind_frame,
+                                      category_grid=desc.category_grid, descriptor=desc.descriptor.to_dict(),
+                                      vectors=self._vectors_bytes(robot_id, seq, vectors),
+                                      thumbnail=self._thumbnail(image), similarity=float(decision.similarity),
+                                      source=source)
+                    frame_id = w.add_frame(rec)
+                    if new_place:
+                        w.set_reference_frame(place_id, frame_id)
+                if edge is not None:
+                    w.add_edge(edge[0], edge[1], edge[2], score=edge[3], robot_id=robot_id, stamp=stamp)
+                changed = self.memory.update(desc.category_grid, desc.signatures,
+                                             patch_view(to_bgr_uint8(image), self.core.grid), frame_id,
+                                             used=desc.used_categories)
+                for cat in changed:
+                    r = self.memory.best(cat)
+                    ok, png = cv2.imencode(".png", r.pixels)
+                    if ok:
+                        w.upsert_patch(cat, r.signature, png.tobytes(), distance=r.distance,
+                                       source_frame_id=frame_id, source=source, owner=self.owner)
+                w.save_art_state(self.pipeline.art.to_state(), owner=self.owner)
+                if len(self.detector.vocabulary) != self._voc_saved:
+                    w.save_art_state(self.detector.vocabulary.to_state(), owner=self.owner + VOCABULARY_SUFFIX)
+            self._voc_saved = len(self.detector.vocabulary)
+            for fid in getattr(w, "pruned", []) or []:
+                self.detector.forget(fid)
+                self._place_of.pop(fid, None)
+            if frame_id is not None:
+                self.detector.add(robot_id, seq, frame_id, vectors)
+                self._place_of[frame_id] = place_id
+                self.stats["keyframes"] += 1
+            if new_place:
+                self.stats["places"] += 1
+                if frame_id is not None:
+                    self._descriptors[place_id] = desc.descriptor
+            if revisit is not None:
+                self.stats["revisits"] += 1
+                if place_id != prev_place:
+                    rob.resolver.reset(self._reference_descriptor(place_id) or desc.descriptor)
+            rob.on_route = revisit is not None
+            rob.place_id = place_id
+            rob.last_seq = seq
+            self.stats["frames"] += 1
+            t4 = time.perf_counter()
+        timings = dict(desc.timings_ms)
+        timings.update({"describe": (t1 - t0) * 1e3, "vectors": (t2 - t1) * 1e3, "revisit": (t3 - t2) * 1e3,
+                        "store": (t4 - t3) * 1e3, "total": (t4 - t0) * 1e3})
+        return FrameOutcome(robot_id, int(seq), float(stamp), int(place_id), new_place, float(decision.similarity),
+                            frame_id, revisit, candidates, timings, kind_frame if frame_id is not None else None)
+
+    def _vectors_bytes(self, robot_id: str, seq: int, v: KeyframeVectors) -> dict[str, bytes]:
+        out = {CH_META: json.dumps({"robot": robot_id, "seq": int(seq)}).encode(),
+               CH_ORB: v.features.to_bytes(), CH_WORDS: terms_to_bytes(v.words)}
+        if v.gradient is not None:
+            out[CH_GRADIENT] = dense_to_bytes(v.gradient)
+        if v.layout is not None:
+            out[CH_LAYOUT] = terms_to_bytes(v.layout)
+        return out
+
+    def _thumbnail(self, image: np.ndarray) -> bytes | None:
+        width = self.settings.revisit.thumbnail_width
+        if width <= 0:
+            return None
+        bgr = to_bgr_uint8(image)
+        if bgr.shape[1] > width:
+            bgr = cv2.resize(bgr, (width, max(1, round(bgr.shape[0] * width / bgr.shape[1]))),
+                             interpolation=cv2.INTER_AREA)
+        ok, jpg = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, 85])
+        return jpg.tobytes() if ok else None
+
+    # ------------------------------------------------------------------ read-only
+    def lookup(self, image: np.ndarray | None = None, frame_id: int | None = None, k: int = 5
+               ) -> list[LookupCandidate]:
+        """Ranked places for an image or a stored frame; never changes the map, the ART network, the vocabulary
+        or any robot's filter. ``verified``: the candidate's evidence alone reaches the revisit threshold."""
+        if (image is None) == (frame_id is None):
+            raise ValueError("lookup needs exactly one of image or frame_id")
+        with self._lock:
+            if image is not None:
+                image = check_frame(image)
+                desc = self.pipeline.describe_frame(image, learn=False)
+                vectors = self.detector.describe(image, desc.category_grid, desc.descriptor, learn=False)
+                exclude = None
+            else:
+                rec = self.store.get_frame(int(frame_id), vectors=True, thumbnail=False)
+                vectors = self._stored_vectors(rec)
+                exclude = int(frame_id)
+            det = self.detector.rank(vectors, k=k, exclude_key=exclude)
+            thr = self.rcfg.filter.threshold
+            return [LookupCandidate(self._place_of.get(c.key, -1), c.key, c.score, c.score >= thr)
+                    for c in det.candidates]
+
+    def _stored_vectors(self, rec) -> KeyframeVectors:
+        v = rec.vectors
+        orb = v.get(CH_ORB)
+        return KeyframeVectors(Features.from_bytes(orb) if orb else Features.empty(),
+                               terms_from_bytes(v[CH_WORDS]) if CH_WORDS in v else np.zeros(0, np.int64),
+                               dense_from_bytes(v[CH_GRADIENT]) if CH_GRADIENT in v else None,
+                               terms_from_bytes(v[CH_LAYOUT]) if CH_LAYOUT in v else None,
+                               SemanticDescriptor.from_dict(rec.descriptor) if rec.descriptor else None)
+
+    def close(self) -> None:
+        with self._lock:
+            sessions = [(rid, r.session_id) for rid, r in self._robots.items() if r.session_id is not None]
+            if sessions:
+                with self.store.write() as w:
+                    for _, sid in sessions:
+                        w.end_session(sid)
+                for rid, _ in sessions:
+                    self._robots[rid].session_id = None
+            flush = getattr(self.store, "flush", None)
+            if flush is not None:
+                flush()
+
+
+__all__ = ["Candidate", "FrameOutcome", "LookupCandidate", "Mapper", "RevisitMatch"]

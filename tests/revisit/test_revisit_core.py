@@ -1,0 +1,194 @@
+"""Revisit algorithms on generated data: vocabulary, retrieval index (against numpy oracles), verification,
+temporal filter, detector."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from semslam_core.place_recognition import FilterConfig, TemporalFilter
+from semslam_core.retrieval_descriptor import FeatureExtractor, Features, gradient_grid, layout_terms
+from semslam_core.retrieval_index import ChannelWeights, DenseChannel, Query, RetrievalIndex, SparseChannel
+from semslam_core.revisit_detector import RevisitDetector
+from semslam_core.verification import GeometricVerifier, word_matches
+from semslam_core.visual_vocabulary import VisualVocabulary
+
+from .synth import route, two_traversals, world
+
+
+def _hamming(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.unpackbits(a[:, None, :] ^ b[None, :, :], axis=2).sum(axis=2)
+
+
+def test_vocabulary_quantises_to_nearest_word_like_numpy():
+    rng = np.random.default_rng(0)
+    voc = VisualVocabulary(new_word_distance=40)
+    base = rng.integers(0, 256, (50, 32), dtype=np.uint8)
+    ids = voc.quantize(base)
+    assert len(voc) == 50 and sorted(set(ids.tolist())) == list(range(50))  # random 256-bit codes: all far apart
+    noisy = base.copy()
+    noisy[:, :2] ^= rng.integers(0, 256, (50, 2), dtype=np.uint8)  # <= 16 bits flipped
+    again = voc.quantize(noisy)
+    np.testing.assert_array_equal(again, ids)
+    assert len(voc) == 50
+    q = rng.integers(0, 256, (20, 32), dtype=np.uint8)
+    nearest, dist = voc.nearest(q)
+    d = _hamming(q, voc.words)
+    np.testing.assert_array_equal(dist, d.min(axis=1))
+    np.testing.assert_array_equal(d[np.arange(20), nearest], d.min(axis=1))
+
+
+def test_vocabulary_batch_dedup_cap_and_state_round_trip():
+    rng = np.random.default_rng(1)
+    a = rng.integers(0, 256, (1, 32), dtype=np.uint8)
+    twin = a.copy()
+    twin[0, 0] ^= 1
+    voc = VisualVocabulary(new_word_distance=40, max_words=3)
+    ids = voc.quantize(np.vstack([a, twin]))
+    assert ids[0] == ids[1] == 0 and len(voc) == 1  # close descriptors of one frame share a new word
+    voc.quantize(rng.integers(0, 256, (10, 32), dtype=np.uint8))
+    assert len(voc) == 3  # capped
+    assert (voc.quantize(rng.integers(0, 256, (5, 32), dtype=np.uint8), learn=False) == -1).all()
+    back = VisualVocabulary.from_state(voc.to_state())
+    np.testing.assert_array_equal(back.words, voc.words)
+    q = rng.integers(0, 256, (7, 32), dtype=np.uint8)
+    np.testing.assert_array_equal(back.nearest(q)[0], voc.nearest(q)[0])
+    with pytest.raises(ValueError):
+        voc.quantize(np.zeros((3, 16), np.uint8))
+
+
+def _tfidf_oracle(docs: list[np.ndarray], q: np.ndarray) -> np.ndarray:
+    n_terms = max(max((d.max() for d in docs if len(d)), default=0), q.max()) + 1
+    tf = np.zeros((len(docs), n_terms))
+    for i, d in enumerate(docs):
+        np.add.at(tf[i], d, 1)
+    tf /= np.maximum(np.linalg.norm(tf, axis=1, keepdims=True), 1e-12)
+    df = (tf > 0).sum(axis=0)
+    idf = np.where(df > 0, np.log(len(docs) / np.maximum(df, 1)), 0.0)
+    qt = np.zeros(n_terms)
+    np.add.at(qt, q, 1)
+    qt /= np.linalg.norm(qt)
+    qt[df == 0] = 0
+    qw = qt * idf
+    return tf @ (qw * idf) / max(np.linalg.norm(qw), 1e-12)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(1, 60), st.integers(0, 2**31 - 1), st.sampled_from([1, 4, 512]))
+def test_sparse_channel_matches_dense_tfidf_oracle(n_docs, seed, merge_every):
+    rng = np.random.default_rng(seed)
+    docs = [rng.integers(0, 80, rng.integers(0, 30)) for _ in range(n_docs)]
+    ch = SparseChannel(merge_every=merge_every)
+    for d in docs:
+        ch.add(d)
+    q = rng.integers(0, 100, 25)
+    got = ch.scores(q)
+    want = _tfidf_oracle(docs, q)
+    if got is None:
+        assert np.allclose(want, 0)
+    else:
+        np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-5)
+
+
+def test_dense_channel_exact_and_hnsw_agree_with_numpy():
+    rng = np.random.default_rng(2)
+    x = rng.normal(size=(600, 16)).astype(np.float32)
+    x /= np.linalg.norm(x, axis=1, keepdims=True)
+    exact = DenseChannel(16, exact_limit=10_000)
+    approx = DenseChannel(16, exact_limit=100)
+    for v in x:
+        exact.add(v)
+        approx.add(v)
+    q = x[17] + 0.05 * rng.normal(size=16).astype(np.float32)
+    want = np.argsort(-(x @ q))[:10]
+    top, scores = exact.top(q, 10)
+    assert set(top.tolist()) == set(want.tolist())
+    np.testing.assert_allclose(scores, x @ q, rtol=1e-5)
+    top_a, none = approx.top(q, 10)
+    assert none is None and top_a[0] == want[0] and len(set(top_a.tolist()) & set(want.tolist())) >= 8
+
+
+def test_index_excludes_recent_window_of_same_robot_and_removed_rows():
+    rng = np.random.default_rng(3)
+    idx = RetrievalIndex(8, ChannelWeights(1.0, 1.0, 0.0))
+    vecs = rng.normal(size=(40, 8)).astype(np.float32)
+    vecs /= np.linalg.norm(vecs, axis=1, keepdims=True)
+    for i in range(30):
+        idx.add("a", i, Query(rng.integers(0, 50, 10), vecs[i]))
+    for i in range(10):
+        idx.add("b", i, Query(rng.integers(0, 50, 10), vecs[30 + i]))
+    ok = idx.allowed("a", 29, window=20)
+    assert ok[:10].all() and not ok[10:30].any() and ok[30:].all()
+    got = idx.query(Query(None, vecs[25]), ok, k=5)
+    assert 25 not in got.rows.tolist() and len(got.rows) >= 5
+    got_b = idx.query(Query(None, vecs[35]), idx.allowed("a", 29, 20), k=5)
+    assert got_b.rows[0] == 35  # another robot's recent frames are candidates
+    idx.remove(35)
+    assert 35 not in idx.query(Query(None, vecs[35]), idx.allowed("a", 29, 20), k=5).rows.tolist()
+
+
+def test_word_matches_and_geometric_check():
+    i, j = word_matches(np.array([5, 7, 7, 9, 1]), np.array([9, 5, 3, 7]))
+    assert sorted(zip(i.tolist(), j.tolist(), strict=True)) == [(0, 1), (3, 0)]  # 7 is not unique in the first
+    w = world(width=800, seed=4)
+    a, b = route(w, 1, shift=100)[0], route(w, 1, shift=106, gain=0.9, noise=3.0, seed=9)[0]
+    other = route(world(width=800, seed=5), 1, shift=100)[0]
+    ext = FeatureExtractor()
+    fa, fb, fo = ext.features(a), ext.features(b), ext.features(other)
+    assert len(fa) > 50
+    back = Features.from_bytes(fa.to_bytes())
+    np.testing.assert_array_equal(back.descriptors, fa.descriptors)
+    np.testing.assert_allclose(back.points, fa.points)
+    ver = GeometricVerifier()
+    same, diff = ver.inliers(fa, fb), ver.inliers(fa, fo)
+    assert same > 30 and same > 3 * max(diff, 1)
+
+
+def test_gradient_grid_and_layout_terms():
+    assert gradient_grid(np.zeros((32, 64), np.uint8)) is None  # flat (tunnel) frame: no vector
+    v = gradient_grid(world(width=200)[:, :160])
+    assert v.shape == (128,) and abs(float(np.linalg.norm(v)) - 1) < 1e-5
+    terms = layout_terms(np.array([[0, 0, 1], [2, -1, 1]]))
+    assert set((terms // 10).tolist()) == {0, 1, 2} and (terms % 10 == 0).sum() == 5
+
+
+def test_temporal_filter_accumulates_consistent_hypotheses_only():
+    cfg = FilterConfig(gamma=0.9, threshold=1.5)
+    f = TemporalFilter(cfg)
+    rows = np.arange(10)
+    robot = np.zeros(10, np.int64)
+    scores = []
+    for t in range(5):  # the hypothesis advances one stored frame per query frame, evidence 0.5 each time
+        e = np.zeros(10)
+        e[t] = 0.5
+        e[9 - t] = 0.45  # a competitor moving backwards along the route: no support
+        h = f.update(rows, robot, rows, rows, e, query_seq=100 + t)
+        scores.append((h[t], h[9 - t]))
+    assert scores[-1][0] > cfg.threshold > scores[-1][1]
+    f.reset()
+    e = np.zeros(10)
+    e[3] = 1.2  # one odd frame does not make a revisit
+    assert f.update(rows, robot, rows, rows, e, query_seq=0).max() < cfg.threshold
+
+
+def test_detector_finds_the_second_traversal():
+    frames, truth = two_traversals(24)
+    det = RevisitDetector()
+    hits = claims = 0
+    for i, f in enumerate(frames):
+        v = det.describe(f)
+        d = det.detect("r", i, v)
+        if i < 24:
+            assert d.revisit is None  # nothing to revisit on the first traversal (recent window excluded)
+        elif d.revisit is not None:
+            claims += 1
+            hits += d.revisit.key in truth[i]
+        det.add("r", i, i, v)
+    assert claims >= 18 and hits == claims
+    # read-only ranking: the same frame is found again with its own key excluded
+    v = det.describe(frames[30], learn=False)
+    n_words = len(det.vocabulary)
+    ranked = det.rank(v, k=3, exclude_key=30)
+    assert ranked.candidates[0].key in truth[30] and len(det.vocabulary) == n_words and len(det) == 48

@@ -1,0 +1,99 @@
+"""service.mapper on generated frames: revisits join existing places, edges, restart, read-only lookup."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from service.config import load_settings
+from service.mapper import Mapper
+from storage import open_map_store
+
+from .synth import two_traversals
+
+N = 24
+
+
+def _settings():
+    # a high place threshold: the generated route splits into several places
+    return load_settings(storage={"frame_sample_every": 1, "keep_last_frames": None}, core={"place_threshold": 6.5})
+
+
+def _run(mapper, frames, robot="r1", start=0):
+    return [mapper.process_frame(robot, f, seq=start + i, stamp=float(start + i), source=f"f{start + i}")
+            for i, f in enumerate(frames)]
+
+
+def test_second_traversal_revisits_existing_places_without_duplicates(tmp_path):
+    frames, truth = two_traversals(N)
+    store = open_map_store(f"sqlite:///{tmp_path / 'map.db'}")
+    mapper = Mapper(store, _settings())
+    out = _run(mapper, frames)
+    first, second = out[:N], out[N:]
+    assert all(o.revisit is None for o in first)
+    places_first = {o.place_id for o in first}
+    frame_of = {o.frame_id: i for i, o in enumerate(out) if o.frame_id is not None}
+    revisits = [(i, o) for i, o in enumerate(second, start=N) if o.revisit is not None]
+    assert len(revisits) >= N // 2
+    for i, o in revisits:
+        assert frame_of[o.revisit.frame_id] in truth[i]  # the matched stored frame is a true match
+        assert o.place_id == o.revisit.place_id and o.place_id in places_first and not o.new_place
+        assert o.kind == "revisit"
+    n_places = store.stats()["places"]
+    assert n_places == len({o.place_id for o in out})  # a revisit never made a place
+    kinds = {e.kind for e in store.list_edges()}
+    assert "revisit" in kinds and "traversal" in kinds
+    revisit_edges = store.list_edges(kind="revisit")
+    assert all(e.src != e.dst for e in revisit_edges)
+    assert store.robot_state("r1").last_place_id == out[-1].place_id
+    mapper.close()
+    store.close()
+
+
+def test_restart_resumes_the_same_map_and_lookup_is_read_only(tmp_path):
+    frames, truth = two_traversals(N)
+    url = f"sqlite:///{tmp_path / 'map.db'}"
+    store = open_map_store(url)
+    m1 = Mapper(store, _settings())
+    _run(m1, frames[:N])
+    n_cats = m1.pipeline.art.n_categories
+    n_words = len(m1.detector.vocabulary)
+    looked = m1.lookup(image=frames[N + 5], k=3)
+    m1.close()
+    store.close()
+
+    store = open_map_store(url)
+    m2 = Mapper(store, _settings())  # restores ART, vocabulary, index, the robot's current place
+    assert m2.pipeline.art.n_categories == n_cats and len(m2.detector.vocabulary) == n_words
+    assert len(m2.detector) == N
+    assert len(m2.memory) > 0
+    before = (store.stats(), store.current_rev())
+    again = m2.lookup(image=frames[N + 5], k=3)
+    assert [(c.frame_id, c.place_id) for c in again] == [(c.frame_id, c.place_id) for c in looked]
+    by_id = m2.lookup(frame_id=again[0].frame_id, k=3)
+    assert again[0].frame_id not in [c.frame_id for c in by_id]
+    assert (store.stats(), store.current_rev()) == before  # lookup changed nothing
+    assert m2.pipeline.art.n_categories == n_cats and len(m2.detector.vocabulary) == n_words
+    out = _run(m2, frames[N:], start=N)  # the second traversal after the restart still finds the first
+    assert sum(o.revisit is not None for o in out) >= N // 2
+    m2.close()
+    store.close()
+
+
+def test_two_robots_share_the_map_and_bad_frames_are_rejected(tmp_path):
+    frames, truth = two_traversals(N)
+    store = open_map_store("sqlite://")
+    mapper = Mapper(store, _settings())
+    _run(mapper, frames[:N], robot="a")
+    out_b = _run(mapper, frames[N:], robot="b")  # robot b drives robot a's route: revisits of a's places
+    assert sum(o.revisit is not None for o in out_b) >= N // 2
+    assert {r.robot_id for r in store.list_robots()} == {"a", "b"}
+    before = store.stats()
+    for bad in (np.zeros((0, 5), np.uint8), np.zeros((10, 10), np.float32), "not an image"):
+        try:
+            mapper.process_frame("a", bad, seq=999, stamp=0.0)
+        except ValueError:
+            pass
+        else:  # pragma: no cover
+            raise AssertionError("bad frame accepted")
+    assert store.stats() == before
+    mapper.close()
