@@ -18,17 +18,19 @@ import scipy.sparse as sp
 
 
 class SparseChannel:
-    """tf-idf inverted file: postings matrix (terms x rows) in CSR (+ a small delta merged every ``merge_every``
-    adds). Score of row d for query q: ``sum_t tf_q(t) idf(t)^2 tf_d(t) / ||tf_q idf||``, with ``tf_d`` the
-    L2-normalised term counts of d and ``idf(t) = log(N / df(t))`` at query time."""
+    """tf-idf inverted file. Postings live in a scipy CSR matrix (terms x rows) plus, for the rows added since the
+    last merge, per-term posting lists; the delta is merged (one ``sp.hstack``) when it reaches a quarter of the
+    index (at least ``merge_every`` rows), so adding stays amortised O(terms of the row). Score of row d for
+    query q: ``sum_t tf_q(t) idf(t)^2 tf_d(t) / ||tf_q idf||``, with ``tf_d`` the L2-normalised term counts of d
+    and ``idf(t) = log(N / df(t))`` at query time."""
 
-    def __init__(self, merge_every: int = 512):
+    def __init__(self, merge_every: int = 1024):
         self.merge_every = merge_every
         self.n = 0
         self._main = sp.csr_matrix((0, 0), dtype=np.float32)  # (terms, rows)
         self._main_rows = 0
         self._delta: list[tuple[int, np.ndarray, np.ndarray]] = []
-        self._delta_m: sp.csr_matrix | None = None
+        self._dpost: dict[int, tuple[list[int], list[float]]] = {}
         self._df = np.zeros(0, np.int64)
 
     @staticmethod
@@ -41,44 +43,58 @@ class SparseChannel:
         w = c.astype(np.float32)
         return u, w / np.float32(np.linalg.norm(w))
 
-    def add(self, terms: np.ndarray) -> int:
-        u, w = self._tf(terms)
-        row = self.n
-        self.n += 1
+    def _count(self, u: np.ndarray) -> None:
         if len(u):
             top = int(u[-1]) + 1
             if top > len(self._df):
                 self._df = np.concatenate([self._df, np.zeros(max(top - len(self._df), len(self._df)), np.int64)])
             self._df[u] += 1
+
+    def add(self, terms: np.ndarray) -> int:
+        u, w = self._tf(terms)
+        row = self.n
+        self.n += 1
+        self._count(u)
         self._delta.append((row, u, w))
-        self._delta_m = None
-        if len(self._delta) >= self.merge_every:
+        for t, wt in zip(u.tolist(), w.tolist(), strict=True):  # this row's terms, not the stored rows
+            post = self._dpost.get(t)
+            if post is None:
+                post = self._dpost[t] = ([], [])
+            post[0].append(row)
+            post[1].append(wt)
+        if len(self._delta) >= max(self.merge_every, self.n // 4):
             self._merge()
         return row
 
-    def _delta_matrix(self, n_terms: int) -> sp.csr_matrix:
-        if self._delta_m is None or self._delta_m.shape[0] != n_terms:
-            if self._delta:
-                cols = np.concatenate([np.full(len(u), r - self._main_rows, np.int64) for r, u, _ in self._delta])
-                rows = np.concatenate([u for _, u, _ in self._delta])
-                vals = np.concatenate([w for _, _, w in self._delta])
-            else:
-                cols = rows = np.zeros(0, np.int64)
-                vals = np.zeros(0, np.float32)
-            self._delta_m = sp.csr_matrix((vals, (rows, cols)), shape=(n_terms, len(self._delta)), dtype=np.float32)
-        return self._delta_m
+    def bulk_add(self, rows_terms: list[np.ndarray]) -> None:
+        """Add many rows at once (rebuilding the index from stored vectors): one matrix, no per-row work."""
+        if self._delta:
+            self._merge()
+        tfs = [self._tf(t) for t in rows_terms]
+        for u, _ in tfs:
+            self._count(u)
+        self._delta = [(self.n + i, u, w) for i, (u, w) in enumerate(tfs)]
+        self.n += len(tfs)
+        self._merge()
 
     def _merge(self) -> None:
         n_terms = len(self._df)
+        if self._delta:
+            cols = np.concatenate([np.full(len(u), r - self._main_rows, np.int64) for r, u, _ in self._delta])
+            rows = np.concatenate([u for _, u, _ in self._delta])
+            vals = np.concatenate([w for _, _, w in self._delta])
+        else:
+            cols = rows = np.zeros(0, np.int64)
+            vals = np.zeros(0, np.float32)
+        delta = sp.csr_matrix((vals, (rows, cols)), shape=(n_terms, self.n - self._main_rows), dtype=np.float32)
         main = self._main
-        if main.shape[0] < n_terms:
-            main = sp.csr_matrix((main.data, main.indices, np.concatenate(
-                [main.indptr, np.full(n_terms - main.shape[0], main.indptr[-1] if len(main.indptr) else 0)])),
-                shape=(n_terms, main.shape[1]))
-        self._main = sp.hstack([main, self._delta_matrix(n_terms)], format="csr", dtype=np.float32)
+        if main.shape[0] < n_terms:  # new terms: empty rows at the bottom
+            indptr = np.concatenate([main.indptr, np.full(n_terms - main.shape[0], main.indptr[-1])])
+            main = sp.csr_matrix((main.data, main.indices, indptr), shape=(n_terms, main.shape[1]))
+        self._main = sp.hstack([main, delta], format="csr", dtype=np.float32)
         self._main_rows = self.n
         self._delta = []
-        self._delta_m = None
+        self._dpost = {}
 
     def scores(self, terms: np.ndarray) -> np.ndarray | None:
         """Similarity of the query to every stored row (n,), ``None`` when the query has no known term."""
@@ -103,13 +119,18 @@ class SparseChannel:
             inm = u < self._main.shape[0]
             if inm.any():
                 out[: self._main_rows] = np.asarray(qv[inm] @ self._main[u[inm]]).ravel()
-        if self._delta:
-            d = self._delta_matrix(len(self._df))
-            out[self._main_rows :] = np.asarray(qv @ d[u]).ravel()
+        if self._dpost:
+            r_parts, w_parts = [], []
+            for t, qt in zip(u.tolist(), qv.tolist(), strict=True):  # the query's terms
+                post = self._dpost.get(t)
+                if post is not None:
+                    r_parts.append(np.asarray(post[0], np.int64))
+                    w_parts.append(np.asarray(post[1], np.float32) * np.float32(qt))
+            if r_parts:
+                out[self._main_rows :] += np.bincount(np.concatenate(r_parts) - self._main_rows,
+                                                      weights=np.concatenate(w_parts),
+                                                      minlength=self.n - self._main_rows).astype(np.float32)
         return out
-
-    def row_terms_count(self) -> int:
-        return int(self._main.nnz) + sum(len(u) for _, u, _ in self._delta)
 
 
 class DenseChannel:
@@ -227,6 +248,21 @@ class RetrievalIndex:
         return self._robot_codes.setdefault(robot_id, len(self._robot_codes))
 
     def add(self, robot_id: str, seq: int, query: Query) -> int:
+        self.words.add(query.words if query.words is not None else np.zeros(0, np.int64))
+        self.layout.add(query.layout if query.layout is not None else np.zeros(0, np.int64))
+        self.gradient.add(query.gradient)
+        return self._add_meta(robot_id, seq)
+
+    def bulk_add(self, robots: list[str], seqs: list[int], queries: list[Query]) -> None:
+        """Add many rows at once (restore from the store): the sparse channels are built in one go."""
+        empty = np.zeros(0, np.int64)
+        self.words.bulk_add([q.words if q.words is not None else empty for q in queries])
+        self.layout.bulk_add([q.layout if q.layout is not None else empty for q in queries])
+        for robot_id, seq, q in zip(robots, seqs, queries, strict=True):
+            self.gradient.add(q.gradient)
+            self._add_meta(robot_id, seq)
+
+    def _add_meta(self, robot_id: str, seq: int) -> int:
         code = self.robot_code(robot_id)
         row = self.n
         if row == len(self._robot):
@@ -234,9 +270,6 @@ class RetrievalIndex:
             self._seq = np.concatenate([self._seq, np.zeros_like(self._seq)])
             self._rank = np.concatenate([self._rank, np.zeros_like(self._rank)])
             self._removed = np.concatenate([self._removed, np.zeros_like(self._removed)])
-        self.words.add(query.words if query.words is not None else np.zeros(0, np.int64))
-        self.layout.add(query.layout if query.layout is not None else np.zeros(0, np.int64))
-        self.gradient.add(query.gradient)
         rank = self._robot_count.get(code, 0)
         self._robot_count[code] = rank + 1
         self._robot[row], self._seq[row], self._rank[row] = code, seq, rank

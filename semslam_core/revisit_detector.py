@@ -108,6 +108,14 @@ class RevisitDetector:
         self._remember(int(key), vectors.features, vectors.words, vectors.descriptor)
         return row
 
+    def restore(self, robots: list[str], seqs: list[int], keys: list[int], queries: list[Query]) -> None:
+        """Rebuild the index from stored vectors (keypoints come later through ``loader``)."""
+        base = len(self.keys)
+        self.index.bulk_add(robots, seqs, queries)
+        for i, key in enumerate(keys):
+            self.keys.append(int(key))
+            self._row_of[int(key)] = base + i
+
     def _remember(self, key: int, feats: Features, words: np.ndarray, descriptor: SemanticDescriptor | None) -> None:
         self._cache[key] = (feats, words, descriptor)
         self._cache.move_to_end(key)

@@ -183,19 +183,19 @@ class Mapper:
         chans = {}
         for name in (CH_META, CH_WORDS, CH_GRADIENT, CH_LAYOUT):
             chans[name] = {fid: (pid, data) for fid, pid, data in self.store.iter_retrieval_vectors(name)}
-        n = 0
-        for fid in sorted(chans[CH_META]):
+        robots, seqs, queries, fids = [], [], [], sorted(chans[CH_META])
+        for fid in fids:
             pid, meta_b = chans[CH_META][fid]
             meta = json.loads(meta_b.decode())
             words = terms_from_bytes(chans[CH_WORDS][fid][1]) if fid in chans[CH_WORDS] else np.zeros(0, np.int64)
             grad = dense_from_bytes(chans[CH_GRADIENT][fid][1]) if fid in chans[CH_GRADIENT] else None
             layout = terms_from_bytes(chans[CH_LAYOUT][fid][1]) if fid in chans[CH_LAYOUT] else None
-            vec = KeyframeVectors(Features.empty(), words, grad, layout)
-            self.detector.index.add(meta["robot"], int(meta["seq"]), vec.query())
-            self.detector.keys.append(fid)
-            self.detector._row_of[fid] = len(self.detector.keys) - 1
+            robots.append(meta["robot"])
+            seqs.append(int(meta["seq"]))
+            queries.append(KeyframeVectors(Features.empty(), words, grad, layout).query())
             self._place_of[fid] = pid
-            n += 1
+        self.detector.restore(robots, seqs, fids, queries)
+        n = len(fids)
         if n:
             log.info("retrieval index restored: %d keyframes, %d visual words", n, len(self.detector.vocabulary))
 
