@@ -194,9 +194,9 @@ def _map_info(session: Any, timeout: float = 3.0) -> dict | None:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--work-dir", default="demo-run", help="where the tour, map and logs go (default demo-run/)")
     parser.add_argument("--seed", type=int, default=0, help="simulated world and route (default 0)")
-    parser.add_argument("--frames", type=int, default=600, help="frames in the tour (default 600)")
+    parser.add_argument("--frames", type=int, default=400, help="frames in the tour (default 400)")
     parser.add_argument("--size", default="320x240", help="frame size WIDTHxHEIGHT (default 320x240)")
-    parser.add_argument("--fps", type=float, default=20.0, help="replay rate, frames/s (default 20; 0: unpaced)")
+    parser.add_argument("--fps", type=float, default=10.0, help="replay rate, frames/s (default 10; 0: unpaced)")
     parser.add_argument("--keep-serving", action="store_true",
                         help="after the summary keep the daemon (HTTP viewer, Zenoh API) running until Ctrl-C")
     parser.add_argument("--keep-map", action="store_true", help="add to the map of an earlier run instead of a new one")

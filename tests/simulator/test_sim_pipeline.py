@@ -47,8 +47,9 @@ def resolved():
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=False, reason=(
-    "measured (seed 0, 400 frames, 320x240, thesis defaults): the resolver's layout-only comparison (cluster size, "
-    "quadrant, relations; not which categories) barely reacts to area changes: see the printed figures"))
+    "measured (seed 0, 400 frames, 320x240, thesis defaults): a new place within 3 frames of 1 of the 13 area "
+    "changes (3 of 13 by view area), 2.0 spurious places per 100 frames: the resolver's layout-only comparison "
+    "(cluster size, quadrant, relations; not which categories) barely reacts to area changes"))
 def test_resolver_starts_a_place_at_each_area_change(resolved):
     new, tour, view_area = resolved
     by_position = segmentation_scores(new, area_changes(tour), len(tour))
