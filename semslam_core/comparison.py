@@ -40,12 +40,20 @@ class Differences:
     size: float
     quadrant: float
     relationship: float
+    category: float | None = None  # only in the resolver's "category" mode (``category_difference``)
 
     def as_array(self) -> np.ndarray:
-        return np.array([self.size, self.quadrant, self.relationship], dtype=np.float64)
+        """(3,) [size, quadrant, relationship]; (4,) with the category difference appended when it is set."""
+        vals = [self.size, self.quadrant, self.relationship]
+        if self.category is not None:
+            vals.append(self.category)
+        return np.array(vals, dtype=np.float64)
 
     def to_dict(self) -> dict:
-        return {"size": self.size, "quadrant": self.quadrant, "relationship": self.relationship}
+        d = {"size": self.size, "quadrant": self.quadrant, "relationship": self.relationship}
+        if self.category is not None:
+            d["category"] = self.category
+        return d
 
 
 def size_difference(size_p: float, size_c: float) -> float:
@@ -98,3 +106,51 @@ def compare(previous: SemanticDescriptor, current: SemanticDescriptor) -> Differ
         diffs = angle_difference(tag_angles(rs[off]), tag_angles(rl[off]))
         rel = float(diffs.mean() / 180.0 * 100.0)
     return Differences(size, quad, rel)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Beyond the thesis: a category difference that survives category flicker (see location_resolver, mode "category").
+#
+# The thesis compares only the layout of clusters, never what they are (ch. 7 observations 1-2 and 8.3 ask for a
+# better representation). Online Fuzzy ART categories at rho = 0.885 flicker between neighbouring frames (the same
+# wall gets one of several near-identical categories), so bags of category *ids* differ as much inside an area as
+# across a change. Instead every patch is given a *fixed texture category*: its first three signature values (the
+# Tamura coarseness, contrast, directionality when the "tamura" channel is on, as by default) quantised into
+# ``CATEGORY_BINS`` equal bins each on their fixed [0, 1] range, 4^3 = 64 categories that mean the same thing for the
+# whole run. A frame becomes one bag (histogram) of these categories per patch-grid row: rows keep the ceiling /
+# wall / floor structure that makes an area recognisable while staying blind to left-right motion and turning.
+
+CATEGORY_BINS = 4  #: bins per signature value of the fixed texture categories
+
+
+def row_category_bags(signatures: np.ndarray, grid_shape: tuple[int, int], bins: int = CATEGORY_BINS) -> np.ndarray:
+    """(rows, bins**3) counts of fixed texture categories per patch-grid row from (rows*cols, dim) signatures
+    (row-major patch order, values in [0, 1]; only the first three values are used)."""
+    rows, cols = int(grid_shape[0]), int(grid_shape[1])
+    s = np.asarray(signatures, dtype=np.float64)
+    if s.ndim != 2 or s.shape[0] != rows * cols or s.shape[1] < 3:
+        raise ValueError(f"signatures must have shape ({rows * cols}, >=3) for a {rows}x{cols} grid, got {s.shape}")
+    q = np.clip((s[:, :3] * bins).astype(np.int64), 0, bins - 1)
+    code = (q[:, 0] * bins + q[:, 1]) * bins + q[:, 2]
+    row = np.arange(rows * cols) // cols
+    n = bins**3
+    return np.bincount(row * n + code, minlength=rows * n).reshape(rows, n).astype(np.float64)
+
+
+def category_difference(model: np.ndarray, bags: np.ndarray) -> float:
+    """0..100: ``100 * (1 - mean over rows of the histogram intersection)`` of the row bags of a frame and of a
+    place model (summed row bags of the place's frames), each row normalised to sum 1. Histogram intersection of
+    normalised histograms is ``1 - L1 / 2`` (tested against ``scipy.spatial.distance.cityblock``)."""
+    m = np.asarray(model, dtype=np.float64)
+    b = np.asarray(bags, dtype=np.float64)
+    if m.shape != b.shape or m.ndim != 2:
+        raise ValueError(f"row bags must have equal (rows, n) shapes, got {m.shape} and {b.shape}")
+    mt = m.sum(axis=1, keepdims=True)
+    bt = b.sum(axis=1, keepdims=True)
+    ok = (mt[:, 0] > 0) & (bt[:, 0] > 0)
+    if not ok.any():
+        return 0.0
+    pm = m[ok] / mt[ok]
+    pb = b[ok] / bt[ok]
+    l1 = np.abs(pm - pb).sum(axis=1)
+    return float(np.clip(100.0 * (l1 / 2.0).mean(), 0.0, 100.0))

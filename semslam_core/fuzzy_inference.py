@@ -10,6 +10,11 @@ gives the thesis' figures: 8.3066 for identical descriptions (all differences <=
 are >= 90, 5.0 at (50, 50, 50). (scikit-fuzzy integrates the piecewise-linear output exactly and gives
 8.2778 / 1.7222 instead.) If every rule weight is 0 nothing fires and the score is the midpoint 5.0 (MATLAB's
 convention for an empty output). Vectorised over any leading shape.
+
+Beyond the thesis: ``category_weight`` (default None = the thesis' three inputs) adds a 4th input, the category
+difference (``comparison.category_difference``), with the same "similar" / "different" membership functions and its
+own rule pair (7: category different -> dissimilar, 8: category similar -> similar) weighted by ``category_weight``.
+The thesis' figures are untouched: without the 4th input nothing changes.
 """
 
 from __future__ import annotations
@@ -40,14 +45,24 @@ _MU_SIMILAR = trapmf(_Y, *OUTPUT_SIMILAR)
 class SimilarityFIS:
     """The thesis' FIS (``CreateFIS``): ``evaluate([size, quadrant, relationship] differences)`` -> similarity."""
 
-    def __init__(self, size_weight: float = 1.0, quadrant_weight: float = 1.0, relationship_weight: float = 1.0):
-        w = np.array([size_weight, quadrant_weight, relationship_weight], dtype=np.float64)
+    def __init__(self, size_weight: float = 1.0, quadrant_weight: float = 1.0, relationship_weight: float = 1.0,
+                 category_weight: float | None = None):
+        ws = [size_weight, quadrant_weight, relationship_weight]
+        if category_weight is not None:
+            ws.append(category_weight)
+        w = np.array(ws, dtype=np.float64)
         if not np.all(np.isfinite(w)) or np.any(w < 0) or np.any(w > 1):
             raise ValueError(f"rule weights must lie in [0, 1], got {w.tolist()}")
         self.weights = w
 
+    @property
+    def n_inputs(self) -> int:
+        """3 (the thesis: size, quadrant, relationship) or 4 (+ category difference)."""
+        return len(self.weights)
+
     def firing(self, differences) -> tuple[np.ndarray, np.ndarray]:
-        """Rule firing strengths: (..., 3) for rules 1-3 (different -> dissimilar), (..., 3) for rules 4-6."""
+        """Rule firing strengths: (..., n) for rules "input different -> dissimilar" (thesis rules 1-3), (..., n)
+        for "input similar -> similar" (rules 4-6); n = ``n_inputs``."""
         x = self._inputs(differences)
         return trapmf(x, *INPUT_DIFFERENT) * self.weights, trapmf(x, *INPUT_SIMILAR) * self.weights
 
@@ -67,13 +82,13 @@ class SimilarityFIS:
         out = np.where(total > 0, num / np.where(total > 0, total, 1.0), 5.0)
         return float(out.reshape(-1)[0]) if scalar else out
 
-    @staticmethod
-    def _inputs(differences) -> np.ndarray:
+    def _inputs(self, differences) -> np.ndarray:
         if hasattr(differences, "as_array"):
             differences = differences.as_array()
         x = np.asarray(differences, dtype=np.float64)
-        if x.shape[-1:] != (3,):
-            raise ValueError(f"differences must have shape (..., 3), got {x.shape}")
+        n = len(self.weights)
+        if x.shape[-1:] != (n,):
+            raise ValueError(f"differences must have shape (..., {n}), got {x.shape}")
         if not np.all(np.isfinite(x)):
             raise ValueError("differences contain NaN or infinite values")
         return np.clip(x, 0.0, 100.0)  # the input range, as evalfis clips

@@ -10,7 +10,8 @@
     [ -> best-fit patches of the used categories                          patch_memory      ]
 
 ``SemanticPipeline.describe_frame`` runs the stages up to the semantic descriptor (with per-stage timings);
-``SemanticPipeline.step`` also runs the location resolver and the patch memory held by the pipeline.
+``SemanticPipeline.step`` also runs the location resolver (``CoreConfig.make_resolver()``, mode "thesis" by
+default, "category" for place segmentation) and the patch memory held by the pipeline.
 
 A ``SemanticPipeline`` holds learning state (ART network, resolver reference, patch memory) and is not
 thread-safe: callers serialise access (the mapper holds a lock). ``patch_signatures`` itself is thread-safe.
@@ -25,7 +26,7 @@ import numpy as np
 
 from .fuzzy_art import FuzzyART
 from .fuzzy_inference import SimilarityFIS
-from .location_resolver import LocationResolver, ResolverDecision
+from .location_resolver import RESOLVER_MODES, LocationResolver, ResolverDecision
 from .patch_grid import PatchGrid, check_frame, patch_view, to_bgr_uint8
 from .patch_memory import PatchMemory
 from .patch_signature import SignatureConfig, patch_signatures
@@ -44,6 +45,13 @@ class CoreConfig:
     quadrant_weight: float = 1.0
     relationship_weight: float = 1.0
     min_cluster_size: int = 2
+    # location resolver (location_resolver.py): "thesis" = the thesis' resolver, exactly; "category" = category
+    # difference + place model + hysteresis (docs/readme/20-pipeline.md, "Place segmentation", has the measurements)
+    resolver_mode: str = "thesis"
+    category_weight: float = 1.0  # category mode: weight of the category-difference rule pair
+    layout_weight: float = 0.0  # category mode: multiplies size/quadrant/relationship weights (0: layout ignored)
+    category_threshold: float = 3.6  # category mode: similarity below which a frame counts towards a new place
+    hysteresis_frames: int | None = None  # frames in a row below the threshold for a new place; None: 1 / 3 by mode
 
     def __post_init__(self) -> None:
         if int(self.min_cluster_size) < 1:
@@ -52,9 +60,35 @@ class CoreConfig:
         self.make_fis()  # validates the rule weights
         if not 0.0 <= self.place_threshold <= 10.0:
             raise ValueError(f"place_threshold must lie in [0, 10], got {self.place_threshold}")
+        if self.resolver_mode not in RESOLVER_MODES:
+            raise ValueError(f"resolver_mode must be one of {RESOLVER_MODES}, got {self.resolver_mode!r}")
+        if not 0.0 <= self.category_threshold <= 10.0:
+            raise ValueError(f"category_threshold must lie in [0, 10], got {self.category_threshold}")
+        if not 0.0 <= self.layout_weight <= 1.0:
+            raise ValueError(f"layout_weight must lie in [0, 1], got {self.layout_weight}")
+        if self.hysteresis_frames is not None and int(self.hysteresis_frames) < 1:
+            raise ValueError(f"hysteresis_frames must be >= 1, got {self.hysteresis_frames}")
+        self.make_category_fis()  # validates the category weight in either mode
+        self.make_resolver()
 
     def make_fis(self) -> SimilarityFIS:
+        """The thesis' FIS (3 inputs) with the configured rule weights."""
         return SimilarityFIS(self.size_weight, self.quadrant_weight, self.relationship_weight)
+
+    def make_category_fis(self) -> SimilarityFIS:
+        """The category mode's FIS: the layout rule weights times ``layout_weight`` plus the category rule pair."""
+        lw = self.layout_weight
+        return SimilarityFIS(self.size_weight * lw, self.quadrant_weight * lw, self.relationship_weight * lw,
+                             category_weight=self.category_weight)
+
+    def make_resolver(self) -> LocationResolver:
+        """A fresh location resolver in the configured mode (one per robot)."""
+        if self.resolver_mode == "thesis":
+            k = 1 if self.hysteresis_frames is None else int(self.hysteresis_frames)
+            return LocationResolver(self.place_threshold, self.make_fis(), mode="thesis", hysteresis_frames=k)
+        k = 3 if self.hysteresis_frames is None else int(self.hysteresis_frames)
+        return LocationResolver(self.category_threshold, self.make_category_fis(), mode="category",
+                                hysteresis_frames=k)
 
     def make_art(self) -> FuzzyART:
         return FuzzyART(self.signature.dim, self.vigilance, self.alpha, self.beta)
@@ -90,7 +124,7 @@ class SemanticPipeline:
             raise ValueError(f"ART dim {art.dim} does not match signature dim {self.config.signature.dim}")
         self.art = art if art is not None else self.config.make_art()
         self.memory = memory if memory is not None else PatchMemory()
-        self.resolver = LocationResolver(self.config.place_threshold, self.config.make_fis())
+        self.resolver: LocationResolver = self.config.make_resolver()
 
     def describe_frame(self, frame: np.ndarray, learn: bool = True) -> FrameDescription:
         """Patch signatures -> categories (learned online unless ``learn=False``) -> clusters -> descriptor."""
@@ -118,7 +152,7 @@ class SemanticPipeline:
         """``describe_frame`` + location resolver + patch memory (used categories only) for one frame."""
         desc = self.describe_frame(frame, learn=learn)
         t0 = time.perf_counter()
-        decision = self.resolver.update(desc.descriptor)
+        decision = self.resolver.update(desc.descriptor, desc.signatures)
         t1 = time.perf_counter()
         patches = patch_view(to_bgr_uint8(frame), self.config.grid)
         changed = self.memory.update(desc.category_grid, desc.signatures, patches, source,

@@ -35,6 +35,18 @@ class CoreSettings(_Section):
     size_weight: float = Field(1.0, ge=0.0, le=1.0)
     quadrant_weight: float = Field(1.0, ge=0.0, le=1.0)
     relationship_weight: float = Field(1.0, ge=0.0, le=1.0)
+    resolver_mode: str = Field("category", pattern="^(thesis|category)$",
+                               description="location resolver: thesis (layout only, place_threshold) or category "
+                               "(texture-category difference vs the place model + hysteresis; measured best)")
+    category_weight: float = Field(1.0, ge=0.0, le=1.0, description="category mode: weight of the category rule pair")
+    layout_weight: float = Field(0.0, ge=0.0, le=1.0,
+                                 description="category mode: multiplies the size/quadrant/relationship rule weights")
+    category_threshold: float = Field(3.6, ge=0.0, le=10.0,
+                                      description="category mode: similarity below which a frame counts towards "
+                                      "a new place")
+    hysteresis_frames: int | None = Field(None, ge=1, le=100,
+                                          description="consecutive frames below the threshold that start a new "
+                                          "place (unset: 1 in thesis mode, 3 in category mode)")
 
 
 class RevisitSettings(_Section):
