@@ -10,7 +10,7 @@ twice. Everything is deterministic per seed.
         ...
 """
 
-from simulator.render import render, render_view
+from simulator.render import render, render_view, surface_labels
 from simulator.tour import TOUR, Tour, area_changes, ground_truth_revisits, make_tour, view_fractions
 from simulator.world import AREAS, World, build_world
 from simulator.writer import TourRun, generate_tour, iter_frames, parse_size
@@ -30,5 +30,6 @@ __all__ = [
     "parse_size",
     "render",
     "render_view",
+    "surface_labels",
     "view_fractions",
 ]

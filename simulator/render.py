@@ -97,18 +97,8 @@ def render(
     return render_view(world, x, y, heading, size, fov_deg, noise_sigma, rng)[0]
 
 
-def render_view(
-    world: World,
-    x: float,
-    y: float,
-    heading: float,
-    size: tuple[int, int] = (640, 480),
-    fov_deg: float = DEFAULT_FOV_DEG,
-    noise_sigma: float = 0.0,
-    rng: np.random.Generator | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """``render`` plus what the camera sees: the fraction of the image's pixels showing each area's surfaces
-    (``(n_areas,)``, sums to 1)."""
+def _surfaces(world: World, x: float, y: float, heading: float, size: tuple[int, int], fov_deg: float) -> dict:
+    """Geometry of one view: per pixel which surface (texture index) it shows, at what distance and where."""
     width, height = int(size[0]), int(size[1])
     if width < 8 or height < 8:
         raise ValueError(f"image size {width}x{height} is too small (at least 8x8)")
@@ -139,6 +129,27 @@ def render_view(
     seen = np.where(is_wall, wall_area[None, :], area)
     view = np.bincount(seen.ravel(), minlength=len(world.names)) / seen.size
 
+    return {"f": f, "wh": wh, "ch": ch, "z": z, "is_wall": is_wall, "below": below, "wx": wx, "wy": wy,
+            "d_row": d_row, "perp": perp, "side": side, "u_wall": u_wall, "rdx": rdx, "rdy": rdy, "hit_x": hit_x,
+            "hit_y": hit_y, "tex_id": tex_id, "reps": reps, "view": view}
+
+
+def render_view(
+    world: World,
+    x: float,
+    y: float,
+    heading: float,
+    size: tuple[int, int] = (640, 480),
+    fov_deg: float = DEFAULT_FOV_DEG,
+    noise_sigma: float = 0.0,
+    rng: np.random.Generator | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``render`` plus what the camera sees: the fraction of the image's pixels showing each area's surfaces
+    (``(n_areas,)``, sums to 1)."""
+    g = _surfaces(world, x, y, heading, size, fov_deg)
+    f, wh, ch, z, is_wall, below = g["f"], g["wh"], g["ch"], g["z"], g["is_wall"], g["below"]
+    wx, wy, d_row, perp, side, u_wall = g["wx"], g["wy"], g["d_row"], g["perp"], g["side"], g["u_wall"]
+    tex_id, reps, view = g["tex_id"], g["reps"], g["view"]
     zr = z * (reps / wh)[None, :]
     u = np.where(is_wall, np.broadcast_to(u_wall[None, :], z.shape), wx - np.floor(wx))
     v = np.where(is_wall, 1.0 - (zr - np.floor(zr)), wy - np.floor(wy))
@@ -151,7 +162,7 @@ def render_view(
     vi = np.minimum((v * T).astype(np.intp), T - 1)
     rgb = world.textures[tex_id, level, vi, ui]  # (H, W, 3)
     if world.decals is not None:
-        _paint_decals(world, rgb, is_wall, z, dist, f, side, rdx, rdy, hit_x, hit_y, u_wall)
+        _paint_decals(world, rgb, is_wall, z, dist, f, side, g["rdx"], g["rdy"], g["hit_x"], g["hit_y"], u_wall)
 
     shade = 0.3 + 0.7 * np.exp(-dist / 9.0)
     shade = np.where(is_wall & (side[None, :] == 1), shade * 0.82, shade)
@@ -160,3 +171,12 @@ def render_view(
         rng = rng if rng is not None else np.random.default_rng(0)
         img = img + rng.normal(0.0, noise_sigma, img.shape)
     return np.clip(img[..., ::-1] + 0.5, 0, 255).astype(np.uint8), view
+
+
+def surface_labels(
+    world: World, x: float, y: float, heading: float, size: tuple[int, int] = (640, 480),
+    fov_deg: float = DEFAULT_FOV_DEG,
+) -> np.ndarray:
+    """Per-pixel ground truth of the view: ``(H, W)`` index of the surface each pixel shows, one label per area
+    and surface (``world.wall_tex``, ``floor_tex``, ``ceil_tex``); decals count as the wall they hang on."""
+    return _surfaces(world, x, y, heading, size, fov_deg)["tex_id"]

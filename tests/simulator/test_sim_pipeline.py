@@ -48,8 +48,10 @@ def resolved():
 @pytest.mark.slow
 @pytest.mark.xfail(strict=False, reason=(
     "measured (seed 0, 400 frames, 320x240, thesis defaults): a new place within 3 frames of 1 of the 13 area "
-    "changes (3 of 13 by view area), 2.0 spurious places per 100 frames: the resolver's layout-only comparison "
-    "(cluster size, quadrant, relations; not which categories) barely reacts to area changes"))
+    "changes (3 of 13 by view area), 2.0 spurious places per 100 frames. Not a texture problem: fed perfect "
+    "categories (the true surface labels) it notices 0 of the 13 (test_resolver_is_stable_on_true_surface_labels), "
+    "because the comparison (cluster size, quadrant, relations) ignores which category a cluster is, and every "
+    "corridor has the same ceiling / walls / floor layout"))
 def test_resolver_starts_a_place_at_each_area_change(resolved):
     new, tour, view_area = resolved
     by_position = segmentation_scores(new, area_changes(tour), len(tour))
@@ -58,3 +60,48 @@ def test_resolver_starts_a_place_at_each_area_change(resolved):
     best = max((by_position, by_view), key=lambda s: s["detected"])
     assert best["detected"] == best["changes"], best
     assert best["spurious_per_100"] <= 1.0, best
+
+
+def oracle_category_grid(labels: np.ndarray, rows: int = 5, cols: int = 8) -> np.ndarray:
+    """Perfect categorisation: each patch's category is the surface label covering most of its pixels."""
+    h, w = labels.shape
+    ph, pw = h // rows, w // cols
+    blocks = labels[: ph * rows, : pw * cols].reshape(rows, ph, cols, pw).transpose(0, 2, 1, 3).reshape(rows, cols, -1)
+    counts = np.apply_along_axis(np.bincount, 2, blocks, minlength=int(labels.max()) + 1)
+    return counts.argmax(axis=2)
+
+
+@pytest.fixture(scope="module")
+def oracle_places():
+    """The location resolver fed with perfect categories (the simulator's per-pixel surface labels) instead of
+    Fuzzy ART's: separates what the categorisation contributes from what the comparison + FIS contribute."""
+    from semslam_core.location_resolver import LocationResolver
+    from semslam_core.semantic_descriptor import describe
+    from simulator import surface_labels
+
+    world = build_world(SEED)
+    tour = make_tour(world, FRAMES, SEED)
+    resolver = LocationResolver(5.0)
+    new = []
+    for i in range(len(tour)):
+        grid = oracle_category_grid(surface_labels(world, tour.x[i], tour.y[i], tour.heading[i], SIZE))
+        if resolver.update(describe(grid)).new_place:
+            new.append(i)
+    return np.array(new), tour
+
+
+def test_oracle_category_grid():
+    labels = np.zeros((10, 16), int)
+    labels[:, 8:] = 3
+    labels[:2, :] = 1
+    grid = oracle_category_grid(labels, rows=5, cols=8)
+    assert grid.shape == (5, 8) and (grid[0] == 1).all() and (grid[1:, :4] == 0).all() and (grid[1:, 4:] == 3).all()
+
+
+def test_resolver_is_stable_on_true_surface_labels(oracle_places):
+    """With categories that are constant within an area the resolver makes no spurious places (<= 1 per 100
+    frames). The figure printed also shows how many of the area changes it notices (issue 7's other target)."""
+    new, tour = oracle_places
+    s = segmentation_scores(new, area_changes(tour), len(tour))
+    print(f"\nresolver on true surface labels: {s}")
+    assert s["spurious_per_100"] <= 1.0, s
