@@ -58,17 +58,21 @@ def segmentation_scores(new_place_frames, changes, n_frames: int) -> dict:
             "spurious_per_100": 100.0 * spurious / n_frames}
 
 
-def run_variants(frames, configs: dict[str, CoreConfig]) -> dict[str, list[int]]:
-    """New-place frame indices per variant; one description pass shared by all resolvers."""
+def run_variants(frames, configs: dict[str, CoreConfig]) -> tuple[dict[str, list[int]], dict[str, float]]:
+    """New-place frame indices and median ms per ``update`` per variant; one description pass shared by all."""
     pipe = SemanticPipeline(CoreConfig())
     resolvers = {name: cfg.make_resolver() for name, cfg in configs.items()}
     new: dict[str, list[int]] = {name: [] for name in configs}
+    ms: dict[str, list[float]] = {name: [] for name in configs}
     for i, img in enumerate(frames):
         d = pipe.describe_frame(img)
         for name, r in resolvers.items():
-            if r.update(d.descriptor, d.signatures).new_place:
+            t0 = time.perf_counter()
+            decision = r.update(d.descriptor, d.signatures)
+            ms[name].append((time.perf_counter() - t0) * 1e3)
+            if decision.new_place:
                 new[name].append(i)
-    return new
+    return new, {name: float(np.median(v)) for name, v in ms.items()}
 
 
 def main() -> int:
@@ -82,22 +86,24 @@ def main() -> int:
     size = parse_size(args.size)
     for seed in args.seeds:
         t0 = time.perf_counter()
-        new = run_variants((img for _i, img, _t, _w in iter_frames(seed, args.frames, size)), VARIANTS)
+        new, ms = run_variants((img for _i, img, _t, _w in iter_frames(seed, args.frames, size)), VARIANTS)
         world = build_world(seed)
         tour = make_tour(world, args.frames, seed)
         cam, view = area_changes(tour), area_changes(view_fractions(world, tour).argmax(axis=1))
         print(f"\nsimulator seed {seed}, {args.frames} frames at {args.size}: {len(cam)} area changes "
               f"({time.perf_counter() - t0:.0f} s)")
-        print(f"{'variant':32s} {'camera area: det/chg  spur/100':>30s} {'view area: det/chg  spur/100':>30s} places")
+        print(f"{'variant':32s} {'camera area: det/chg  spur/100':>30s} {'view area: det/chg  spur/100':>30s} places"
+              "  ms/update")
         for name, frames_new in new.items():
             a = segmentation_scores(frames_new, cam, len(tour))
             b = segmentation_scores(frames_new, view, len(tour))
             print(f"{name:32s} {a['detected']:>13d}/{a['changes']:<3d} {a['spurious_per_100']:>10.2f}"
-                  f" {b['detected']:>17d}/{b['changes']:<3d} {b['spurious_per_100']:>8.2f} {a['places']:>7d}")
+                  f" {b['detected']:>17d}/{b['changes']:<3d} {b['spurious_per_100']:>8.2f} {a['places']:>7d}"
+                  f" {ms[name]:>10.3f}")
     seq = Path(args.datasets) / "corridor" / "sequence.txt"
     if seq.exists():
         paths = [seq.parent / ln.strip() for ln in seq.read_text().splitlines() if ln.strip()]
-        new = run_variants((cv2.imread(str(p), cv2.IMREAD_COLOR) for p in paths), VARIANTS)
+        new, _ms = run_variants((cv2.imread(str(p), cv2.IMREAD_COLOR) for p in paths), VARIANTS)
         print(f"\ncorridor ({len(paths)} frames, one corridor traversed twice): places per variant")
         for name, frames_new in new.items():
             more = " ..." if len(frames_new) > 12 else ""
