@@ -149,7 +149,7 @@ class LookupCandidate(_Out):
 class LookupResult(_Out):
     api_version: str = API_VERSION
     query: dict[str, Any] = Field(description='what was looked up: {"frame_id": ...} or {"width", "height", "bytes"}')
-    candidates: list[LookupCandidate] = Field(description="best first")
+    candidates: list[LookupCandidate] = Field(description="best first, one per place (its best keyframe)")
     elapsed_ms: float
 
 

@@ -457,8 +457,8 @@ class MapQueries:
 
     # ------------------------------------------------------------------ lookup
     def lookup(self, q: LookupQuery | None = None, image: bytes | None = None) -> LookupResult:
-        """Loop-closure lookup of an image (JPEG / PNG bytes) or a stored frame: ranked candidate places.
-        Read-only (``Mapper.lookup``)."""
+        """Loop-closure lookup of an image (JPEG / PNG bytes) or a stored frame: up to ``k`` candidate places,
+        best first, each with its best-matching keyframe. Read-only (``Mapper.lookup``)."""
         q = q or LookupQuery()
         t0 = time.perf_counter()
         has_image = image is not None and len(image) > 0
@@ -479,11 +479,17 @@ class MapQueries:
         if not callable(self._lookup):
             raise Unavailable("loop-closure lookup needs the mapper: it is served by the daemon (semslam serve)")
         try:
-            found = self._lookup(image=img, frame_id=q.frame_id, k=q.k)
+            # the mapper ranks keyframes; ask for more and keep each place's best one
+            found = self._lookup(image=img, frame_id=q.frame_id, k=min(3 * q.k, 300))
         except (KeyError, StoreNotFound) as exc:
             raise NotFound(str(exc.args[0]) if exc.args else "not found") from None
         except ValueError as exc:
             raise BadRequest(str(exc)) from None
+        best: dict[int, Any] = {}
+        for c in sorted(found, key=lambda c: -float(c.score)):
+            if c.place_id not in best and c.place_id >= 0:
+                best[c.place_id] = c
+        found = list(best.values())[: q.k]
         labels: dict[int, str | None] = {}
         for c in found:
             if c.place_id not in labels:

@@ -63,6 +63,7 @@ def test_lookup_by_image_and_frame_over_http(mapped):
     cands = body["candidates"]
     assert 1 <= len(cands) <= 3
     assert [x["score"] for x in cands] == sorted((x["score"] for x in cands), reverse=True)
+    assert len({x["place_id"] for x in cands}) == len(cands)  # one candidate per place
     # the frame's own keyframe (same image, JPEG-compressed) is the best match
     assert cands[0]["frame_id"] == fid and cands[0]["place_id"] == pid
     assert all(isinstance(x["verified"], bool) for x in cands)
