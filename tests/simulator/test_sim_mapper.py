@@ -70,8 +70,9 @@ def test_revisit_detection_finds_the_loop(mapped):
 @pytest.mark.slow
 @pytest.mark.xfail(strict=False, reason=(
     "measured (seed 0, 240 frames, 160x120): the mapper's places (resolver + re-anchoring on revisits) start "
-    "within 3 frames of 5 of the 13 area changes (4 of 13 by view area), 1.25 spurious places per 100 frames; "
-    "the resolver's layout-only similarity barely sees the change of textures (see test_sim_pipeline.py)"))
+    "within 3 frames of 5 of the 13 area changes (4 of 13 by view area), 1.25 spurious places per 100 frames. "
+    "service/mapper.py builds a thesis-mode LocationResolver and ignores core.resolver_mode (default "
+    "'category', which meets the target in test_sim_segmentation.py)"))
 def test_mapper_places_follow_the_areas(mapped):
     from tests.simulator.test_sim_pipeline import segmentation_scores
 

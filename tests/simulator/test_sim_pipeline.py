@@ -1,7 +1,8 @@
-"""The thesis pipeline and revisit detection on the simulated tour, against the simulator's ground truth.
+"""The location resolver on the simulated tour with *perfect* categories (the simulator's per-pixel surface labels
+instead of Fuzzy ART's): what the comparison + FIS make of categories that are exactly constant within an area.
 
-Issue 7's targets: the location resolver starts a new place within 3 frames of each area change and makes at most
-1 spurious place per 100 frames; revisit detection finds the loop.
+Issue 7's target (a new place within 3 frames of each area change, at most 1 spurious place per 100 frames) with
+the real pipeline is in test_sim_segmentation.py (both resolver modes); revisit detection in test_sim_mapper.py.
 """
 
 from __future__ import annotations
@@ -9,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from simulator import area_changes, build_world, iter_frames, make_tour, view_fractions
+from simulator import area_changes, build_world, make_tour
 
 pipeline = pytest.importorskip("semslam_core.pipeline")
 
@@ -33,35 +34,6 @@ def test_segmentation_scores_on_a_known_case():
     assert (s["detected"], s["spurious"], s["places"]) == (2, 1, 4) and s["spurious_per_100"] == 1.0
 
 
-@pytest.fixture(scope="module")
-def resolved():
-    """The simulated tour through ``SemanticPipeline.step`` (thesis defaults: 8x5 grid, Tamura, rho 0.885,
-    threshold 5.0): frames where a new place starts, plus the tour's truth."""
-    p = pipeline.SemanticPipeline(pipeline.CoreConfig())
-    new = [i for i, img, _tour, _world in iter_frames(SEED, FRAMES, SIZE) if p.step(img).decision.new_place]
-    world = build_world(SEED)
-    tour = make_tour(world, FRAMES, SEED)
-    view_area = view_fractions(world, tour).argmax(axis=1)
-    return np.array(new), tour, view_area
-
-
-@pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason=(
-    "measured (seed 0, 400 frames, 320x240, thesis defaults): a new place within 3 frames of 1 of the 13 area "
-    "changes (3 of 13 by view area), 2.0 spurious places per 100 frames. Not a texture problem: fed perfect "
-    "categories (the true surface labels) it notices 0 of the 13 (test_resolver_is_stable_on_true_surface_labels), "
-    "because the comparison (cluster size, quadrant, relations) ignores which category a cluster is, and every "
-    "corridor has the same ceiling / walls / floor layout"))
-def test_resolver_starts_a_place_at_each_area_change(resolved):
-    new, tour, view_area = resolved
-    by_position = segmentation_scores(new, area_changes(tour), len(tour))
-    by_view = segmentation_scores(new, area_changes(view_area), len(tour))
-    print(f"\nresolver vs camera area: {by_position}\nresolver vs view area:   {by_view}")
-    best = max((by_position, by_view), key=lambda s: s["detected"])
-    assert best["detected"] == best["changes"], best
-    assert best["spurious_per_100"] <= 1.0, best
-
-
 def oracle_category_grid(labels: np.ndarray, rows: int = 5, cols: int = 8) -> np.ndarray:
     """Perfect categorisation: each patch's category is the surface label covering most of its pixels."""
     h, w = labels.shape
@@ -75,13 +47,12 @@ def oracle_category_grid(labels: np.ndarray, rows: int = 5, cols: int = 8) -> np
 def oracle_places():
     """The location resolver fed with perfect categories (the simulator's per-pixel surface labels) instead of
     Fuzzy ART's: separates what the categorisation contributes from what the comparison + FIS contribute."""
-    from semslam_core.location_resolver import LocationResolver
     from semslam_core.semantic_descriptor import describe
     from simulator import surface_labels
 
     world = build_world(SEED)
     tour = make_tour(world, FRAMES, SEED)
-    resolver = LocationResolver(5.0)
+    resolver = pipeline.CoreConfig(resolver_mode="thesis").make_resolver()
     new = []
     for i in range(len(tour)):
         grid = oracle_category_grid(surface_labels(world, tour.x[i], tour.y[i], tour.heading[i], SIZE))
@@ -98,10 +69,13 @@ def test_oracle_category_grid():
     assert grid.shape == (5, 8) and (grid[0] == 1).all() and (grid[1:, :4] == 0).all() and (grid[1:, 4:] == 3).all()
 
 
-def test_resolver_is_stable_on_true_surface_labels(oracle_places):
-    """With categories that are constant within an area the resolver makes no spurious places (<= 1 per 100
-    frames). The figure printed also shows how many of the area changes it notices (issue 7's other target)."""
+def test_thesis_resolver_on_true_surface_labels(oracle_places):
+    """With categories exactly constant within an area the thesis resolver makes no spurious place, and notices
+    none of the 13 area changes either (measured: 1 place in 400 frames): its comparison (cluster size, quadrant,
+    compass relations) ignores which category a cluster is, and every corridor has the same ceiling / walls /
+    floor layout. Texture design cannot fix that; the category resolver mode exists for it."""
     new, tour = oracle_places
     s = segmentation_scores(new, area_changes(tour), len(tour))
-    print(f"\nresolver on true surface labels: {s}")
+    print(f"\nthesis resolver on true surface labels: {s}")
     assert s["spurious_per_100"] <= 1.0, s
+    assert s["detected"] <= 1, s  # the layout-only comparison is blind to a change of textures
