@@ -165,3 +165,34 @@ def test_healthcheck_passes_when_stats_answer():
         other = _healthcheck(env | {"SEMSLAM_DAEMON__DAEMON_ID": "d2"})
         assert other.returncode == 1
         qbl.undeclare()
+
+
+@pytest.mark.slow
+def test_healthcheck_against_a_real_daemon(tmp_path):
+    """`semslam serve` configured by environment variables only, as in the container; the health check with the
+    same environment reports it healthy once it is up, and unhealthy after it stopped."""
+    pytest.importorskip("service.mapper", reason="the daemon's mapper is not built yet")
+    port = free_port()
+    env = {
+        "SEMSLAM_ZENOH__LISTEN": f'["tcp/127.0.0.1:{port}"]',  # loopback only (tests)
+        "SEMSLAM_STORAGE__DATABASE_URL": f"sqlite:///{tmp_path / 'map.db'}",
+        "SEMSLAM_HTTP__ENABLED": "false",
+        "SEMSLAM_DAEMON__DAEMON_ID": "health-test",
+    }
+    full = {k: v for k, v in os.environ.items() if not k.startswith("SEMSLAM_")} | env
+    log = open(tmp_path / "serve.log", "wb")  # noqa: SIM115 - closed below
+    proc = subprocess.Popen([sys.executable, "-m", "service.cli", "serve"], env=full, stdout=log,
+                            stderr=subprocess.STDOUT, cwd=tmp_path)
+    try:
+        deadline = time.monotonic() + 120
+        while (out := _healthcheck(env, timeout=1.0)).returncode != 0:
+            assert proc.poll() is None, (tmp_path / "serve.log").read_text()
+            assert time.monotonic() < deadline, out.stderr
+            time.sleep(0.5)
+        assert '"daemon_id": "health-test"' in out.stdout
+    finally:
+        proc.terminate()
+        proc.wait(30)
+        log.close()
+    assert proc.returncode == 0
+    assert _healthcheck(env, timeout=1.0).returncode == 1
