@@ -53,6 +53,7 @@ log = logging.getLogger(__name__)
 DEFAULT_MAX_IMAGE_BYTES = 8 * 1024 * 1024
 DEFAULT_MAX_IMAGE_PIXELS = 4096 * 4096
 DEFAULT_PATH_KINDS = ("traversal", "revisit")
+GRAPH_REFRESH_S = 0.5  # other processes' writes show up in graph / path / neighbour answers within this time
 M = TypeVar("M", bound=BaseModel)
 
 
@@ -244,6 +245,7 @@ class MapQueries:
         self.max_image_pixels = int(_setting(settings, "max_lookup_image_pixels", DEFAULT_MAX_IMAGE_PIXELS))
         self.patch_owner = str(getattr(mapper, "owner", None) or _setting(settings, "patch_owner", "default"))
         self._lock = threading.Lock()
+        self._refreshed = -1e9
         self._layout_cache: tuple[Any, dict[int, tuple[float, float]]] | None = None
         self._patches: tuple[int, Any, tuple[int, ...]] | None = None
         self.counts: dict[str, int] = {}
@@ -255,7 +257,12 @@ class MapQueries:
     # ------------------------------------------------------------------ helpers
     def _graph(self):
         g = self.store.graph()
-        g.refresh()  # other processes' commits (one cheap query); own commits are followed already
+        now = time.monotonic()
+        if now - self._refreshed > GRAPH_REFRESH_S:
+            # other processes' commits (this store's own commits are followed by the view already)
+            self._refreshed = now
+            if self.store.current_rev() != g.rev:
+                g.refresh()
         return g
 
     def _place(self, place_id: int):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import re
+import time
 
 import cv2
 import httpx
@@ -416,3 +417,22 @@ def test_real_settings_token_and_limits(rw_store, gen, monkeypatch):
         assert srv.host == "127.0.0.1" and srv.port > 0
     finally:
         srv.stop()
+
+
+def test_sees_another_writers_commits(rw_store, rw_queries, gen):
+    """A second process (here: a second store on the same database) adds an edge; graph answers follow."""
+    from api import query as query_mod
+    from storage import open_map_store
+
+    c = TestClient(create_app(rw_queries))
+    a, b = gen.places[2], gen.places[6]
+    assert b not in [n["place_id"] for n in c.get(f"/api/v1/places/{a}").json()["neighbours"]]
+    other = open_map_store(rw_store.url, create=False)
+    try:
+        other.add_operator_edge(a, b, note="from elsewhere")
+    finally:
+        other.close()
+    time.sleep(query_mod.GRAPH_REFRESH_S + 0.1)
+    nbrs = c.get(f"/api/v1/places/{a}").json()["neighbours"]
+    assert (b, "operator", "from elsewhere") in [(n["place_id"], n["kind"], n["note"]) for n in nbrs]
+    assert c.get("/api/v1/path", params={"source": a, "target": b, "kinds": "operator"}).json()["hops"] == 1
