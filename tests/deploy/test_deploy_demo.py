@@ -131,3 +131,22 @@ def test_children_die_with_a_killed_demo(tmp_path):
         if proc.poll() is None:
             proc.kill()
     assert wait_gone(str(work), 30.0) == []
+
+
+@pytest.mark.slow
+def test_ctrl_c_while_the_tour_replays_stops_everything(tmp_path):
+    work = tmp_path / "demo-run"
+    proc = subprocess.Popen(demo_argv(work, "--fps", "2"), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, cwd=REPO)  # the later --fps wins: a slow replay, so Ctrl-C lands mid-way
+    try:
+        lines = Lines(proc)
+        lines.wait_for("replaying the tour", 600)
+        time.sleep(1.0)
+        assert len(processes_mentioning(str(work))) >= 2  # serve and replay
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(60) == 130
+        lines.wait_for("interrupted", 5)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert wait_gone(str(work), 10.0) == []
