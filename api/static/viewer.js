@@ -75,7 +75,7 @@ function render(graph) {
   edgesG.replaceChildren();
   nodesG.replaceChildren();
   const n = graph.nodes.length;
-  const base = Math.max(2.5, Math.min(14, 260 / Math.sqrt(Math.max(n, 1))));
+  const base = Math.max(1.2, Math.min(14, 120 / Math.sqrt(Math.max(n, 1))));
   state.radius = base;
   const pos = new Map();
   for (const node of graph.nodes) {
@@ -106,7 +106,24 @@ function render(graph) {
     g.addEventListener("mouseleave", hideTooltip);
     state.nodes.set(node.id, { node, g });
   }
-  setView({ x: 0, y: 0, w: VIEW, h: VIEW });
+  state.home = fitView(pos, base);
+  setView(state.home);
+}
+
+// the initial view: the nodes' bounding box with a margin, at the canvas' aspect ratio
+function fitView(pos, base) {
+  if (!pos.size) return { x: 0, y: 0, w: VIEW, h: VIEW };
+  let x0 = Infinity, y0 = Infinity, x1 = -Infinity, y1 = -Infinity;
+  for (const [x, y] of pos.values()) {
+    x0 = Math.min(x0, x); y0 = Math.min(y0, y); x1 = Math.max(x1, x); y1 = Math.max(y1, y);
+  }
+  const pad = 6 * base + 20;
+  let w = Math.max(x1 - x0, 50) + 2 * pad, h = Math.max(y1 - y0, 50) + 2 * pad;
+  const box = $("graph").getBoundingClientRect();
+  const aspect = box.width > 0 && box.height > 0 ? box.width / box.height : 1;
+  const cx = (x0 + x1) / 2, cy = (y0 + y1) / 2;
+  if (w / h < aspect) w = h * aspect; else h = w / aspect;
+  return { x: cx - w / 2, y: cy - h / 2, w, h };
 }
 
 // ---------------------------------------------------------------- tooltip (thumbnail on hover)
@@ -150,7 +167,8 @@ async function select(id) {
   $("hint").hidden = true;
   $("place").hidden = false;
   $("detail-title").textContent = `Place ${p.id}` + (p.label ? ` — ${p.label}` : "");
-  $("detail-thumb").src = p.has_thumbnail ? `${API}/places/${p.id}/thumbnail.png` : "";
+  $("detail-thumb").closest("figure").hidden = !p.has_thumbnail;
+  if (p.has_thumbnail) $("detail-thumb").src = `${API}/places/${p.id}/thumbnail.png`;
   $("detail-recon").src = `${API}/places/${p.id}/reconstruction.png`;
   const rows = [
     ["label", p.label || "–"], ["note", p.note || "–"], ["visits", p.visits], ["frames", p.frames],
@@ -261,7 +279,7 @@ function setupPanZoom() {
     setView({ x: v.x - (p.x - drag.p.x), y: v.y - (p.y - drag.p.y), w: v.w, h: v.h });
   });
   window.addEventListener("mouseup", () => { drag = null; svg.classList.remove("dragging"); });
-  svg.addEventListener("dblclick", () => setView({ x: 0, y: 0, w: VIEW, h: VIEW }));
+  svg.addEventListener("dblclick", () => setView(state.home || { x: 0, y: 0, w: VIEW, h: VIEW }));
 }
 
 function init() {
@@ -275,8 +293,10 @@ function init() {
   $("reload").addEventListener("click", load);
   $("robot").addEventListener("change", load);
   $("edit").addEventListener("submit", saveEdits);
-  $("detail-recon").addEventListener("error", (ev) => { ev.target.removeAttribute("src"); });
-  $("detail-thumb").addEventListener("error", (ev) => { ev.target.removeAttribute("src"); });
+  for (const id of ["detail-thumb", "detail-recon"]) {  // a place without an image: hide its figure
+    $(id).addEventListener("error", (ev) => { ev.target.closest("figure").hidden = true; });
+    $(id).addEventListener("load", (ev) => { ev.target.closest("figure").hidden = false; });
+  }
   setupPanZoom();
   load();
 }
