@@ -74,7 +74,7 @@ class SimilarityFIS:
         return np.maximum(np.minimum(d, _MU_DISSIMILAR), np.minimum(s, _MU_SIMILAR))
 
     def evaluate(self, differences) -> float | np.ndarray:
-        """Similarity score of (..., 3) differences (eq. 4.29), 1.69..8.31; a float for a single input."""
+        """Similarity score of (..., n_inputs) differences (eq. 4.29), 1.69..8.31; a float for a single input."""
         scalar = _is_single(differences)
         agg = self.aggregate(differences)
         total = agg.sum(axis=-1)
