@@ -505,7 +505,7 @@ class MapStore:
                         .join(S.Frame, S.Frame.id == S.FrameVector.frame_id)
                         .where(S.FrameVector.channel == channel, S.FrameVector.frame_id > after)
                         .order_by(S.FrameVector.frame_id).limit(batch))
-                return s.execute(stmt).all()
+                return _raw_rows(s.connection(), stmt)
             rows = self._read(q)
             for fid, pid, data in rows:
                 yield int(fid), int(pid), bytes(data)
@@ -973,12 +973,16 @@ class Writer:
 
 # ---------------------------------------------------------------------- helpers
 def _raw_rows(conn, stmt) -> list[tuple]:
-    """Rows of a simple SELECT (integer / float / text columns, integer literals) straight from the DBAPI cursor
-    of ``conn``'s transaction: a 100k-row fetch without SQLAlchemy's per-row result processing."""
-    sql = str(stmt.compile(dialect=conn.dialect, compile_kwargs={"literal_binds": True}))
-    cur = conn.connection.driver_connection.cursor()
+    """Rows of a simple SELECT (integer / float / text / bytes columns) straight from the DBAPI cursor of
+    ``conn``'s transaction: a 100k-row fetch without SQLAlchemy's per-row result processing."""
+    compiled = stmt.compile(dialect=conn.dialect)
+    params = compiled.params
+    args = tuple(params[k] for k in compiled.positiontup) if compiled.positional else params
+    raw = conn.connection.driver_connection
+    # psycopg: binary results (bytea arrives as bytes, not as hex text to decode)
+    cur = raw.cursor(binary=True) if conn.dialect.name == "postgresql" else raw.cursor()
     try:
-        cur.execute(sql)
+        cur.execute(str(compiled), args)
         return cur.fetchall()
     finally:
         cur.close()
