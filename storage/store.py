@@ -398,8 +398,7 @@ class MapStore:
         if keep_last < 0:
             raise StorageError(f"keep_last must be >= 0, got {keep_last}")
         with self.write() as w:
-            ids = [r[0] for r in w._s.execute(select(S.Place.id))]
-            return w._prune(ids, keep_last)
+            return w._prune(None, keep_last)
 
     # ------------------------------------------------------------------ reading
     @contextlib.contextmanager
@@ -950,9 +949,17 @@ class Writer:
             ["signature", "pixels", "pixels_type", "source_frame_id", "source", "distance", "updated_at"])
 
     # -- retention
-    def _prune(self, place_ids: Iterable[int], keep_last: int) -> list[int]:
+    def _prune(self, place_ids: Iterable[int] | None, keep_last: int) -> list[int]:
+        """Delete frames beyond each place's reference frame + last ``keep_last`` others (None: all places)."""
         self._s.flush()
         doomed: list[int] = []
+        if place_ids is None:  # the whole map: one window query
+            F, P = S.Frame, S.Place
+            refs = select(P.reference_frame_id).where(P.reference_frame_id.is_not(None))
+            ranked = (select(F.id, func.row_number().over(partition_by=F.place_id, order_by=F.id.desc()).label("rn"))
+                      .where(F.id.not_in(refs)).subquery())
+            doomed = list(self._s.scalars(select(ranked.c.id).where(ranked.c.rn > keep_last)))
+            place_ids = ()
         for pid in place_ids:
             ref = select(S.Place.reference_frame_id).where(S.Place.id == pid).scalar_subquery()
             stmt = (select(S.Frame.id).where(S.Frame.place_id == pid, S.Frame.id != func.coalesce(ref, -1))
