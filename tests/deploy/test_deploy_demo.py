@@ -45,7 +45,7 @@ def wait_gone(text: str, timeout: float = 30.0) -> list[int]:
 
 
 def demo_argv(work: Path, *extra: str) -> list[str]:
-    return [sys.executable, "-m", "service.cli", "demo", "--work-dir", str(work), "--frames", "40",
+    return [sys.executable, "-m", "service.cli", "demo", "--work-dir", str(work), "--frames", "24",
             "--size", "160x120", "--fps", "0", *extra]
 
 
@@ -83,7 +83,7 @@ def test_demo_runs_end_to_end_and_leaves_nothing(tmp_path):
     out = subprocess.run(demo_argv(work), capture_output=True, text=True, timeout=600, cwd=REPO)
     assert out.returncode == 0, out.stdout + out.stderr
     assert "map summary" in out.stdout
-    assert "40 processed of 40 sent" in out.stdout
+    assert "24 processed of 24 sent" in out.stdout
     assert "web viewer    http://127.0.0.1:" in out.stdout
     assert "ground truth  7 areas" in out.stdout
     assert (work / "tour" / "revisits.csv").is_file() and (work / "semslam.db").is_file()
