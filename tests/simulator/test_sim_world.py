@@ -199,3 +199,20 @@ def test_decals_on_a_third_of_the_faces_and_rendered_where_placed():
     f = 80 / np.tan(np.radians(35))
     # its height on the wall maps to the expected image rows (horizon at row 60, camera at 1 m)
     assert abs(rows.min() - (60 - (z1 - 1.0) * f / 0.6)) < 4 and abs(rows.max() - (60 - (z0 - 1.0) * f / 0.6)) < 4
+
+
+def test_simulate_command(tmp_path, capsys):
+    import argparse
+
+    from service import cmd_simulate
+
+    parser = argparse.ArgumentParser()
+    cmd_simulate.add_arguments(parser)
+    assert cmd_simulate.run(parser.parse_args(["--out", str(tmp_path / "t"), "--frames", "30", "--size", "96x72",
+                                               "--format", "jpg"])) == 0
+    assert "wrote 30 frames (96x72 jpg)" in capsys.readouterr().out
+    seq = (tmp_path / "t" / "sequence.txt").read_text().split()
+    assert len(seq) == 30 and seq[0].endswith(".jpg") and (tmp_path / "t" / seq[-1]).is_file()
+    assert cmd_simulate.run(parser.parse_args(["--out", str(tmp_path / "u"), "--size", "96by72"])) == 2
+    assert cmd_simulate.run(parser.parse_args(["--out", str(tmp_path / "u"), "--frames", "5"])) == 2
+    assert "at least 20" in capsys.readouterr().err and not (tmp_path / "u").exists()
