@@ -43,21 +43,30 @@ function el(name, attrs = {}, parent = null) {
   return e;
 }
 
-function filters() {
-  const robot = $("robot").value.trim();
-  return robot ? `robot=${encodeURIComponent(robot)}` : "";
-}
+// maps larger than this are drawn from their most recently seen places (the downloads hold everything)
+const MAX_DRAWN = 3000;
 
 async function load() {
   showMessage("");
-  const f = filters();
-  $("dl-graphml").href = `${API}/graph.graphml${f ? "?" + f : ""}`;
-  $("dl-json").href = `${API}/graph.json${f ? "?" + f : ""}`;
+  const robot = $("robot").value.trim();
+  const params = new URLSearchParams();
+  if (robot) params.set("robot", robot);
   try {
-    const [info, graph] = await Promise.all([api("/info"), api(`/graph?layout=true${f ? "&" + f : ""}`)]);
-    $("stats").textContent = `${graph.nodes.length} places · ${graph.edges.length} edges · ${info.frames} frames` +
-      (info.mutations_enabled ? "" : " · read-only (no api token configured)");
+    const info = await api("/info");
     state.info = info;
+    let note = "";
+    const listed = await api(`/places?limit=1&${params}`);
+    if (listed.total > MAX_DRAWN) {
+      const cut = await api(`/places?newest_first=true&limit=1&offset=${MAX_DRAWN - 1}&${params}`);
+      if (cut.places.length) params.set("since", String(cut.places[0].last_seen));
+      note = ` (the ${MAX_DRAWN} most recently seen of ${listed.total})`;
+    }
+    const q = params.toString();
+    $("dl-graphml").href = `${API}/graph.graphml${robot ? "?robot=" + encodeURIComponent(robot) : ""}`;
+    $("dl-json").href = `${API}/graph.json${robot ? "?robot=" + encodeURIComponent(robot) : ""}`;
+    const graph = await api(`/graph?layout=true${q ? "&" + q : ""}`);
+    $("stats").textContent = `${graph.nodes.length} places${note} · ${graph.edges.length} edges · ` +
+      `${info.frames} frames` + (info.mutations_enabled ? "" : " · read-only (no api token configured)");
     render(graph);
     const wanted = new URLSearchParams(location.search).get("place");
     if (state.selected !== null && state.nodes.has(state.selected)) select(state.selected);
@@ -77,6 +86,7 @@ function render(graph) {
   const n = graph.nodes.length;
   const base = Math.max(1.2, Math.min(14, 120 / Math.sqrt(Math.max(n, 1))));
   state.radius = base;
+  $("graph").classList.toggle("dense", base < 5); // small nodes: no white ring hiding the edges
   const pos = new Map();
   for (const node of graph.nodes) {
     pos.set(node.id, [(node.x ?? 0.5) * VIEW, (node.y ?? 0.5) * VIEW]);
