@@ -3,8 +3,8 @@ progressive multidimensional scaling of large data").
 
 Classical MDS approximated from ``k`` pivot places: hop distances from each pivot (breadth-first search,
 ``scipy.sparse.csgraph``), squared and double-centred, and the top two singular vectors of that n x k matrix give
-the coordinates. It costs k BFS + one thin SVD, so 100k places lay out in about a second where force-directed
-layouts (networkx ``spring_layout``) take minutes; a robot's route comes out as a curve and a revisit pulls the two
+the coordinates. It costs k BFS + one thin SVD: 100k places in about 7 s on the 2-core build machine, where
+networkx ``spring_layout`` did not finish 10k in 30 s; a robot's route comes out as a curve and a revisit pulls the two
 ends of a loop together. Each connected component is laid out on its own and the components are packed in rows,
 largest first. Output: ``{node: (x, y)}`` in [0, 1]^2, y growing downwards (SVG).
 """
