@@ -82,16 +82,17 @@ def create_app(queries: MapQueries, settings: Any = None) -> FastAPI:
 
     @app.exception_handler(ApiError)
     async def _api_error(_request: Request, exc: ApiError) -> JSONResponse:
-        queries.count(f"http_{exc.status}")
+        queries.count(exc.code)
         return JSONResponse(exc.body().model_dump(), status_code=exc.status)
 
     @app.exception_handler(RequestValidationError)
     async def _validation(_request: Request, exc: RequestValidationError) -> JSONResponse:
-        queries.count("http_400")
+        queries.count("bad_request")
         return _error(400, "bad_request", validation_message(exc))
 
     @app.exception_handler(StarletteHTTPException)
     async def _http(_request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        queries.count(_HTTP_CODES.get(exc.status_code, "error"))
         message = exc.detail if isinstance(exc.detail, str) else str(exc.detail)
         if exc.status_code == 404 and message == "Not Found":
             message = f"no such route: {_request.method} {_request.url.path} (see /docs)"
@@ -100,6 +101,7 @@ def create_app(queries: MapQueries, settings: Any = None) -> FastAPI:
     @app.exception_handler(Exception)
     async def _internal(_request: Request, exc: Exception) -> JSONResponse:  # pragma: no cover - bugs only
         log.exception("HTTP request failed")
+        queries.count("internal_error")
         return _error(500, "internal_error", f"internal error: {type(exc).__name__}: {exc}")
 
     # ------------------------------------------------------------------ reads

@@ -193,6 +193,8 @@ class ApiInfo(_Out):
     mutations_enabled: bool = Field(description="whether an api token is configured")
     lookup_available: bool
     max_lookup_image_bytes: int
+    errors: dict[str, int] = Field(default_factory=dict,
+                                   description="refused / failed requests since start, by error code")
 
 
 # ----------------------------------------------------------------------------------------------- parameters

@@ -251,6 +251,7 @@ class MapQueries:
         self.counts: dict[str, int] = {}
 
     def count(self, what: str) -> None:
+        """Count a refused / failed request by error code (both transports; shown in ``info().errors``)."""
         with self._lock:
             self.counts[what] = self.counts.get(what, 0) + 1
 
@@ -286,7 +287,7 @@ class MapQueries:
         s = self.store.stats()
         return ApiInfo(places=s["places"], frames=s["frames"], edges=s["edges"], robots=s["robots"],
                        mutations_enabled=bool(self.api_token), lookup_available=callable(self._lookup),
-                       max_lookup_image_bytes=self.max_image_bytes)
+                       max_lookup_image_bytes=self.max_image_bytes, errors=dict(sorted(self.counts.items())))
 
     def list_places(self, q: PlacesQuery | None = None) -> PlaceList:
         q = q or PlacesQuery()

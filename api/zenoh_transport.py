@@ -176,11 +176,13 @@ class ZenohQueryServer:
             reply = self.dispatch(key, dict(q.parameters), _bytes(q.payload), _bytes(q.attachment))
         except ApiError as exc:
             self._count(ok=False)
+            self.queries.count(exc.code)
             q.reply_err(exc.body().model_dump_json().encode(), encoding=JSON)
             return
         except Exception as exc:  # noqa: BLE001 - a bug: answer 500, keep serving
             log.exception("zenoh query %s failed", key)
             self._count(ok=False)
+            self.queries.count("internal_error")
             err = ApiError(f"internal error: {type(exc).__name__}: {exc}")
             q.reply_err(err.body().model_dump_json().encode(), encoding=JSON)
             return

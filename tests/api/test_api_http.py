@@ -42,7 +42,7 @@ def test_info(client, gen):
     body = r.json()
     assert body == {"api_version": "v1", "places": len(gen.places), "frames": len(gen.frames),
                     "edges": sum(len(v) for v in gen.edges.values()), "robots": 1, "mutations_enabled": True,
-                    "lookup_available": False, "max_lookup_image_bytes": 200_000}
+                    "lookup_available": False, "max_lookup_image_bytes": 200_000, "errors": body["errors"]}
 
 
 def test_places_list_and_filters(client, gen):
@@ -293,6 +293,15 @@ def test_mutations_need_the_token(rw_client, rw_store, gen):
     assert r.status_code == 401
     assert rw_store.get_place(pid).label is None
     assert len(rw_store.list_edges(kind="operator")) == 1
+
+
+def test_errors_are_counted(rw_queries, gen):
+    c = TestClient(create_app(rw_queries))
+    c.get("/api/v1/places/4444")
+    c.get("/api/v1/places/4445")
+    c.get("/api/v1/places?limit=x")
+    c.put(f"/api/v1/places/{gen.places[0]}/label", json={"label": "x"})
+    assert c.get("/api/v1/info").json()["errors"] == {"bad_request": 1, "not_found": 2, "unauthorized": 1}
 
 
 def test_mutations_refused_when_no_token_configured(rw_store, gen):

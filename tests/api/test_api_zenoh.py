@@ -269,5 +269,6 @@ def test_a_failing_query_does_not_stop_the_server(rw_store, gen, monkeypatch):
                                                        "internal error: RuntimeError: disk on fire")
         assert pair.ok(f"semslam/v1/map/places/{gen.places[0]}")["id"] == gen.places[0]
         assert pair.server.errors == 1
+        assert q.counts == {"internal_error": 1}
     finally:
         pair.close()
