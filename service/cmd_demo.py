@@ -240,11 +240,8 @@ def run(args: argparse.Namespace) -> int:
     if not args.keep_map:
         for p in (db, Path(f"{db}-wal"), Path(f"{db}-shm")):
             p.unlink(missing_ok=True)
-    zport, hport = _free_port(), _free_port()
-    endpoint = f"tcp/127.0.0.1:{zport}"
     daemon_id = f"demo-{os.getpid()}"
     config = work / "semslam.toml"
-    _write_config(config, db, zport, hport, args.frames, daemon_id)
     cli = [sys.executable, "-m", "service.cli"]
     children = Children()
     session = None
@@ -255,22 +252,33 @@ def run(args: argparse.Namespace) -> int:
 
     previous = signal.signal(signal.SIGTERM, on_term)
     try:
-        serve = children.start("serve", [*cli, "-v", "serve", "-c", str(config)], work / "serve.log")
-        say(f"[demo] started `semslam serve` (pid {serve.pid}): map {db}, Zenoh {endpoint}, log {work / 'serve.log'}")
-        session = open_session(client_settings(endpoint))
-        deadline = time.monotonic() + 120.0
         stats: dict | None = None
-        while stats is None:
-            if serve.poll() is not None:
-                say(f"[demo] the daemon exited with code {serve.returncode}:\n{_tail(work / 'serve.log')}")
+        for attempt in range(3):  # free ports are picked before the daemon binds them: retry on a lost race
+            zport, hport = _free_port(), _free_port()
+            endpoint = f"tcp/127.0.0.1:{zport}"
+            _write_config(config, db, zport, hport, args.frames, daemon_id)
+            serve = children.start("serve", [*cli, "-v", "serve", "-c", str(config)], work / "serve.log")
+            say(f"[demo] started `semslam serve` (pid {serve.pid}): map {db}, Zenoh {endpoint}, "
+                f"log {work / 'serve.log'}")
+            session = open_session(client_settings(endpoint))
+            deadline = time.monotonic() + 120.0
+            while stats is None and serve.poll() is None:
+                if time.monotonic() > deadline:
+                    say(f"[demo] the daemon did not answer {STATS_KEY} within 120 s:\n{_tail(work / 'serve.log')}")
+                    return 1
+                got = query_stats(session, timeout=1.0, daemon_id=daemon_id)
+                stats = got[0] if got else None
+                if stats is None:
+                    time.sleep(0.2)
+            if stats is not None:
+                break
+            say(f"[demo] the daemon exited with code {serve.returncode}:\n{_tail(work / 'serve.log')}")
+            session.close()
+            session = None
+            children.stop(serve)
+            if attempt == 2:
                 return 1
-            if time.monotonic() > deadline:
-                say(f"[demo] the daemon did not answer {STATS_KEY} within 120 s:\n{_tail(work / 'serve.log')}")
-                return 1
-            got = query_stats(session, timeout=1.0, daemon_id=daemon_id)
-            stats = got[0] if got else None
-            if stats is None:
-                time.sleep(0.2)
+            say("[demo] retrying with other ports")
         places_before = int(stats.get("places", 0))
 
         # 3. the robot

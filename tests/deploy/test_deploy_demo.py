@@ -150,3 +150,33 @@ def test_ctrl_c_while_the_tour_replays_stops_everything(tmp_path):
         if proc.poll() is None:
             proc.kill()
     assert wait_gone(str(work), 10.0) == []
+
+
+@pytest.mark.slow
+def test_demo_retries_when_its_port_was_taken(tmp_path, monkeypatch, capsys):
+    """Free ports are picked before the daemon binds them; if another process takes one in between, the daemon
+    fails to start and the demo retries with new ports."""
+    import argparse
+    import socket
+
+    from service import cmd_demo
+
+    busy = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    busy.bind(("127.0.0.1", 0))
+    busy.listen()
+    taken = busy.getsockname()[1]
+    first = iter([taken, taken])  # the first attempt gets the busy port for Zenoh and HTTP
+    real = cmd_demo._free_port
+    monkeypatch.setattr(cmd_demo, "_free_port", lambda: next(first, None) or real())
+    parser = argparse.ArgumentParser()
+    cmd_demo.add_arguments(parser)
+    work = tmp_path / "demo-run"
+    try:
+        rc = cmd_demo.run(parser.parse_args(["--work-dir", str(work), "--frames", "24", "--size", "160x120",
+                                             "--fps", "0"]))
+    finally:
+        busy.close()
+    out = capsys.readouterr().out
+    assert rc == 0, out
+    assert "retrying with other ports" in out and "24 processed of 24 sent" in out
+    assert wait_gone(str(work), 10.0) == []
