@@ -115,7 +115,9 @@ def core_config(settings) -> CoreConfig:
                       signature=SignatureConfig(channels=tuple(c.channels)), vigilance=c.vigilance,
                       alpha=c.choice_alpha, beta=c.learning_beta, place_threshold=c.place_threshold,
                       size_weight=c.size_weight, quadrant_weight=c.quadrant_weight,
-                      relationship_weight=c.relationship_weight)
+                      relationship_weight=c.relationship_weight, resolver_mode=c.resolver_mode,
+                      category_weight=c.category_weight, layout_weight=c.layout_weight,
+                      category_threshold=c.category_threshold, hysteresis_frames=c.hysteresis_frames)
 
 
 def revisit_config(settings) -> RevisitConfig:
@@ -214,7 +216,7 @@ class Mapper:
         r = self._robots.get(robot_id)
         if r is not None:
             return r
-        r = _Robot(LocationResolver(self.core.place_threshold, self.core.make_fis()))
+        r = _Robot(self.core.make_resolver())
         state = self.store.robot_state(robot_id)
         if state is not None and state.last_place_id is not None:
             r.place_id = state.last_place_id
@@ -249,7 +251,7 @@ class Mapper:
             desc = self.pipeline.describe_frame(image, learn=True)
             t1 = time.perf_counter()
             rob = self._robot(robot_id)
-            decision = rob.resolver.update(desc.descriptor)
+            decision = rob.resolver.update(desc.descriptor, desc.signatures)
             vectors = self.detector.describe(image, desc.category_grid, desc.descriptor, learn=True)
             t2 = time.perf_counter()
             det = self.detector.detect(robot_id, seq, vectors, k=5) if self.settings.revisit.enabled else None
@@ -328,7 +330,7 @@ class Mapper:
             if revisit is not None:
                 self.stats["revisits"] += 1
                 if place_id != prev_place:
-                    rob.resolver.reset(self._reference_descriptor(place_id) or desc.descriptor)
+                    rob.resolver.reset(self._reference_descriptor(place_id) or desc.descriptor, desc.signatures)
             rob.on_route = revisit is not None
             rob.place_id = place_id
             rob.last_seq = seq

@@ -15,7 +15,8 @@ N = 24
 
 def _settings():
     # a high place threshold: the generated route splits into several places
-    return load_settings(storage={"frame_sample_every": 1, "keep_last_frames": None}, core={"place_threshold": 6.5})
+    return load_settings(storage={"frame_sample_every": 1, "keep_last_frames": None},
+                         core={"place_threshold": 6.5, "resolver_mode": "thesis"})
 
 
 def _run(mapper, frames, robot="r1", start=0):

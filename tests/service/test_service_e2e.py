@@ -18,7 +18,9 @@ from tests.service._daemon import DaemonProcess  # noqa: E402
 from tests.service._sequence import write_sequence  # noqa: E402
 
 pytestmark = pytest.mark.timeout(240)
-TOML = "[ingest]\nqueue_size = 100\n"  # replay --fps 0 floods: keep every frame
+# replay --fps 0 floods: keep every frame. The generated layouts share one texture mix and differ in arrangement,
+# which the thesis' layout comparison sees and the category resolver (by design) does not.
+TOML = "[ingest]\nqueue_size = 100\n[core]\nresolver_mode = \"thesis\"\n"
 
 
 def _replay(listing, endpoint, *extra):
