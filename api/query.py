@@ -479,10 +479,11 @@ class MapQueries:
             query = {"width": int(img.shape[1]), "height": int(img.shape[0]), "bytes": len(image)}
         else:
             img = None
-            try:
-                self.store.get_frame(q.frame_id, vectors=False, thumbnail=False)
-            except StoreNotFound:
-                raise NotFound(f"no frame {q.frame_id}") from None
+            if not callable(self._lookup):  # (the mapper reads the frame itself and raises NotFoundError)
+                try:
+                    self.store.get_frame(q.frame_id, vectors=False, thumbnail=False)
+                except StoreNotFound:
+                    raise NotFound(f"no frame {q.frame_id}") from None
             query = {"frame_id": q.frame_id}
         if not callable(self._lookup):
             raise Unavailable("loop-closure lookup needs the mapper: it is served by the daemon (semslam serve)")
@@ -499,12 +500,12 @@ class MapQueries:
                 best[c.place_id] = c
         found = list(best.values())[: q.k]
         labels: dict[int, str | None] = {}
-        for c in found:
-            if c.place_id not in labels:
-                try:
-                    labels[c.place_id] = self.store.get_place(c.place_id).label
-                except StoreNotFound:
-                    labels[c.place_id] = None
+        g = self._graph()
+        for c in found:  # labels from the in-memory graph view (no database round trip per candidate)
+            try:
+                labels[c.place_id] = g.place(c.place_id).get("label")
+            except StoreNotFound:
+                labels[c.place_id] = None
         cands = [LookupCandidate(place_id=c.place_id, frame_id=c.frame_id, score=float(c.score),
                                  verified=bool(c.verified), label=labels[c.place_id]) for c in found]
         return LookupResult(query=query, candidates=cands, elapsed_ms=(time.perf_counter() - t0) * 1000.0)

@@ -99,3 +99,21 @@ def test_lookup_over_zenoh_matches_http(mapped):
         assert json.loads(r.ok.payload.to_bytes())["query"] == {"frame_id": fid}
     finally:
         pair.close()
+
+
+def test_lookup_unknown_frame_and_labels(mapped):
+    store, mapper, images = mapped
+    q = MapQueries(store, mapper, Settings(max_lookup_image_bytes=2_000_000))
+    c = TestClient(create_app(q))
+    r = c.get("/api/v1/lookup", params={"frame_id": 987654})
+    assert r.status_code == 404
+    assert r.json() == {"api_version": "v1", "status": 404, "error": "not_found", "message": "no frame 987654"}
+    fid = _keyframes(store, images)[0]
+    pid = images[fid][1]
+    store.set_label(pid, "dock")
+    try:
+        img = images[fid][0]
+        body = c.post("/api/v1/lookup", content=cv2.imencode(".png", img)[1].tobytes()).json()
+        assert body["candidates"][0]["place_id"] == pid and body["candidates"][0]["label"] == "dock"
+    finally:
+        store.set_label(pid, None)
