@@ -218,20 +218,29 @@ class HttpServer:
                                 lifespan="off", timeout_graceful_shutdown=2)
         self._server = uvicorn.Server(config)
         self._thread: threading.Thread | None = None
+        self._failed = "it stopped"
 
     @property
     def url(self) -> str:
         return f"http://{self.host}:{self.port}"
 
+    def _run(self) -> None:
+        try:
+            self._server.run()
+        except SystemExit as exc:  # uvicorn exits when it cannot bind; start() reports it
+            self._failed = f"uvicorn exited with {exc.code}"
+
     def start(self, timeout: float = 10.0) -> HttpServer:
         if self._thread is not None:
             return self
-        self._thread = threading.Thread(target=self._server.run, name="http-api", daemon=True)
+        self._thread = threading.Thread(target=self._run, name="http-api", daemon=True)
         self._thread.start()
         deadline = time.monotonic() + timeout
         while not self._server.started:
             if not self._thread.is_alive():
-                raise RuntimeError(f"the HTTP server did not start on {self.host}:{self.port} (port in use?)")
+                self._thread = None
+                raise RuntimeError(f"the HTTP server did not start on {self.host}:{self.port} (port in use?): "
+                                   f"{self._failed}")
             if time.monotonic() > deadline:
                 raise RuntimeError(f"the HTTP server did not start within {timeout} s")
             time.sleep(0.02)

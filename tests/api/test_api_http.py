@@ -445,3 +445,14 @@ def test_sees_another_writers_commits(rw_store, rw_queries, gen):
     nbrs = c.get(f"/api/v1/places/{a}").json()["neighbours"]
     assert (b, "operator", "from elsewhere") in [(n["place_id"], n["kind"], n["note"]) for n in nbrs]
     assert c.get("/api/v1/path", params={"source": a, "target": b, "kinds": "operator"}).json()["hops"] == 1
+
+
+def test_http_server_port_in_use(ro_queries):
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        with pytest.raises(RuntimeError, match=f"did not start on 127.0.0.1:{port}"):
+            HttpServer(ro_queries, Settings(port=port)).start()
