@@ -196,3 +196,58 @@ def test_healthcheck_against_a_real_daemon(tmp_path):
         log.close()
     assert proc.returncode == 0
     assert _healthcheck(env, timeout=1.0).returncode == 1
+
+
+@pytest.mark.slow
+def test_compose_topology_on_loopback(tmp_path, compose):
+    """The compose stack without Docker: a Zenoh router (a Python session in router mode stands in for zenohd),
+    `semslam serve` with the compose service's environment (client mode; only the router's host name and the
+    database path changed), frames replayed through the router, and the health check passing through it."""
+    import zenoh
+
+    pytest.importorskip("service.mapper", reason="the daemon's mapper is not built yet")
+    from simulator import generate_tour
+
+    port = free_port()
+    router = zenoh.open(zenoh.Config.from_json5(json.dumps({
+        "mode": "router", "listen": {"endpoints": [f"tcp/127.0.0.1:{port}"]}, "connect": {"endpoints": []},
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+    })))
+    env = {k: str(v).replace("tcp/zenoh:7447", f"tcp/127.0.0.1:{port}")
+           for k, v in compose["services"]["semslam"]["environment"].items()}
+    env |= {"SEMSLAM_STORAGE__DATABASE_URL": f"sqlite:///{tmp_path / 'map.db'}", "SEMSLAM_HTTP__ENABLED": "false"}
+    assert env["SEMSLAM_ZENOH__MODE"] == "client" and env["SEMSLAM_ZENOH__LISTEN"] == "[]"
+    full = {k: v for k, v in os.environ.items() if not k.startswith("SEMSLAM_")} | env
+    tour = generate_tour(tmp_path / "tour", seed=0, frames=20, size=(96, 72))
+    log = open(tmp_path / "serve.log", "wb")  # noqa: SIM115 - closed below
+    proc = subprocess.Popen([sys.executable, "-m", "service.cli", "serve"], env=full, stdout=log,
+                            stderr=subprocess.STDOUT, cwd=tmp_path)
+    try:
+        deadline = time.monotonic() + 120
+        while (out := _healthcheck(env, timeout=1.0)).returncode != 0:
+            assert proc.poll() is None, (tmp_path / "serve.log").read_text()
+            assert time.monotonic() < deadline, out.stderr
+            time.sleep(0.5)
+        rep = subprocess.run([sys.executable, "-m", "service.cli", "replay", str(tour.out_dir / "sequence.txt"),
+                              "--robot", "r1", "--fps", "0", "--no-progress", "--connect", f"tcp/127.0.0.1:{port}"],
+                             env=full, capture_output=True, text=True, timeout=120)
+        assert rep.returncode == 0, rep.stderr
+        from service.cmd_demo import query_stats, zenoh_client_config
+
+        deadline = time.monotonic() + 120
+        with zenoh.open(zenoh.Config.from_json5(zenoh_client_config([f"tcp/127.0.0.1:{port}"]))) as client:
+            while True:
+                got = query_stats(client, timeout=2.0, daemon_id=env["SEMSLAM_DAEMON__DAEMON_ID"])
+                r1 = got[0].get("robots", {}).get("r1", {}) if got else {}
+                # unpaced replay into the default 4-frame queue (drop_oldest): what is not processed is dropped
+                if r1.get("received") == 20 and r1["processed"] + r1["dropped"] + r1["rejected"] == 20:
+                    assert r1["processed"] >= 4 and r1["rejected"] == 0, r1
+                    break
+                assert time.monotonic() < deadline, got
+                time.sleep(0.5)
+    finally:
+        proc.terminate()
+        proc.wait(30)
+        log.close()
+        router.close()
+    assert proc.returncode == 0
