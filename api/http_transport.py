@@ -17,6 +17,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, Response
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from fastapi.staticfiles import StaticFiles
+from pydantic import BaseModel
 from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
@@ -64,6 +65,13 @@ PlaceId = Annotated[int, PathParam(ge=1, description="place id")]
 LinkId = Annotated[int, PathParam(ge=1, description="operator link (edge) id")]
 
 
+def _j(model: BaseModel, status: int = 200, exclude_none: bool = False) -> Response:
+    """The model as JSON (already validated by the query layer: FastAPI's response_model is kept for the
+    OpenAPI schema only, not run a second time)."""
+    return Response(model.model_dump_json(exclude_none=exclude_none), status_code=status,
+                    media_type="application/json")
+
+
 def _error(status: int, code: str, message: str) -> JSONResponse:
     return JSONResponse(ErrorBody(status=status, error=code, message=message).model_dump(), status_code=status)
 
@@ -106,16 +114,16 @@ def create_app(queries: MapQueries, settings: Any = None) -> FastAPI:
 
     # ------------------------------------------------------------------ reads
     @app.get(f"{PREFIX}/info", response_model=ApiInfo, tags=["map"])
-    def info() -> ApiInfo:
-        return queries.info()
+    def info() -> Response:
+        return _j(queries.info())
 
     @app.get(f"{PREFIX}/places", response_model=PlaceList, responses=_ERRORS, tags=["places"])
-    def list_places(q: Annotated[PlacesQuery, Query()]) -> PlaceList:
-        return queries.list_places(q)
+    def list_places(q: Annotated[PlacesQuery, Query()]) -> Response:
+        return _j(queries.list_places(q))
 
     @app.get(f"{PREFIX}/places/{{place_id}}", response_model=PlaceDetail, responses=_ERRORS, tags=["places"])
-    def place(place_id: PlaceId) -> PlaceDetail:
-        return queries.place(place_id)
+    def place(place_id: PlaceId) -> Response:
+        return _j(queries.place(place_id))
 
     @app.get(f"{PREFIX}/places/{{place_id}}/thumbnail.png", response_class=Response,
              responses={**_ERRORS, **_PNG}, tags=["places"])
@@ -131,8 +139,8 @@ def create_app(queries: MapQueries, settings: Any = None) -> FastAPI:
 
     @app.get(f"{PREFIX}/graph", response_model=NodeLinkGraph, response_model_exclude_none=True,
              responses=_ERRORS, tags=["graph"])
-    def graph(q: Annotated[GraphQuery, Query()]) -> NodeLinkGraph:
-        return queries.graph(q)
+    def graph(q: Annotated[GraphQuery, Query()]) -> Response:
+        return _j(queries.graph(q), exclude_none=True)
 
     @app.get(f"{PREFIX}/graph.json", response_class=Response, responses=_ERRORS, tags=["graph"])
     def graph_download(q: Annotated[GraphQuery, Query()]) -> Response:
@@ -148,20 +156,20 @@ def create_app(queries: MapQueries, settings: Any = None) -> FastAPI:
                         headers={"Content-Disposition": 'attachment; filename="semslam-map.graphml"'})
 
     @app.get(f"{PREFIX}/path", response_model=PathResult, responses=_ERRORS, tags=["graph"])
-    def path(q: Annotated[PathQuery, Query()]) -> PathResult:
-        return queries.path(q)
+    def path(q: Annotated[PathQuery, Query()]) -> Response:
+        return _j(queries.path(q))
 
     # ------------------------------------------------------------------ lookup
     @app.get(f"{PREFIX}/lookup", response_model=LookupResult, responses=_ERRORS, tags=["lookup"])
-    def lookup_frame(q: Annotated[LookupQuery, Query()]) -> LookupResult:
+    def lookup_frame(q: Annotated[LookupQuery, Query()]) -> Response:
         """Loop-closure lookup of a stored frame (``frame_id``)."""
-        return queries.lookup(q)
+        return _j(queries.lookup(q))
 
     @app.post(f"{PREFIX}/lookup", response_model=LookupResult, responses=_ERRORS, tags=["lookup"],
               openapi_extra={"requestBody": {"required": True, "content": {
                   "image/jpeg": {"schema": {"type": "string", "format": "binary"}},
                   "image/png": {"schema": {"type": "string", "format": "binary"}}}}})
-    async def lookup_image(request: Request, q: Annotated[LookupQuery, Query()]) -> LookupResult:
+    async def lookup_image(request: Request, q: Annotated[LookupQuery, Query()]) -> Response:
         """Loop-closure lookup of an image: the raw JPEG / PNG bytes as the body. Read-only."""
         limit = queries.max_image_bytes
         declared = request.headers.get("content-length")
@@ -173,26 +181,26 @@ def create_app(queries: MapQueries, settings: Any = None) -> FastAPI:
             if n > limit:
                 raise PayloadTooLarge(f"the lookup image is over {limit} bytes; the limit is {limit} bytes")
             chunks.append(chunk)
-        return await run_in_threadpool(queries.lookup, q, b"".join(chunks))
+        return _j(await run_in_threadpool(queries.lookup, q, b"".join(chunks)))
 
     # ------------------------------------------------------------------ mutations
     @app.put(f"{PREFIX}/places/{{place_id}}/label", response_model=PlaceDetail, responses=_ERRORS,
              tags=["operator"])
-    def set_label(place_id: PlaceId, update: LabelUpdate, tok: Token) -> PlaceDetail:
-        return queries.set_label(place_id, update, tok)
+    def set_label(place_id: PlaceId, update: LabelUpdate, tok: Token) -> Response:
+        return _j(queries.set_label(place_id, update, tok))
 
     @app.put(f"{PREFIX}/places/{{place_id}}/note", response_model=PlaceDetail, responses=_ERRORS,
              tags=["operator"])
-    def set_note(place_id: PlaceId, update: NoteUpdate, tok: Token) -> PlaceDetail:
-        return queries.set_note(place_id, update, tok)
+    def set_note(place_id: PlaceId, update: NoteUpdate, tok: Token) -> Response:
+        return _j(queries.set_note(place_id, update, tok))
 
     @app.post(f"{PREFIX}/links", response_model=Link, status_code=201, responses=_ERRORS, tags=["operator"])
-    def add_link(link: LinkCreate, tok: Token) -> Link:
-        return queries.add_link(link, tok)
+    def add_link(link: LinkCreate, tok: Token) -> Response:
+        return _j(queries.add_link(link, tok), status=201)
 
     @app.delete(f"{PREFIX}/links/{{link_id}}", response_model=Link, responses=_ERRORS, tags=["operator"])
-    def remove_link(link_id: LinkId, tok: Token) -> Link:
-        return queries.remove_link(link_id, tok)
+    def remove_link(link_id: LinkId, tok: Token) -> Response:
+        return _j(queries.remove_link(link_id, tok))
 
     # ------------------------------------------------------------------ viewer
     @app.get("/", include_in_schema=False)
