@@ -27,7 +27,7 @@ def mapped(tmp_path_factory):
     db = tmp_path_factory.mktemp("map") / "map.db"
     store = open_map_store(f"sqlite:///{db}")
     mapper = mapper_mod.Mapper(store, load_settings(None, storage={"frame_sample_every": 1}))
-    frame_of_id, claims, new_places = {}, {}, []
+    frame_of_id, claims, new_places, place_ids = {}, {}, [], []
     try:
         for i, img, _tour, _world in iter_frames(SEED, FRAMES, SIZE):
             out = mapper.process_frame("sim1", img, i, float(i))
@@ -35,6 +35,7 @@ def mapped(tmp_path_factory):
                 frame_of_id[out.frame_id] = i
             if out.new_place:
                 new_places.append(i)
+            place_ids.append(out.place_id)
             if out.revisit is not None:
                 claims[i] = out.revisit.frame_id
     finally:
@@ -42,7 +43,8 @@ def mapped(tmp_path_factory):
     world = build_world(SEED)
     tour = make_tour(world, FRAMES, SEED)
     claims = {i: frame_of_id.get(fid, -1) for i, fid in claims.items()}
-    return tour, world, claims, np.array(new_places)
+    place_changes = np.flatnonzero(np.diff(np.array(place_ids)) != 0) + 1
+    return tour, world, claims, np.array(new_places), np.r_[0, place_changes]
 
 
 def revisit_scores(tour, claims: dict[int, int]) -> dict:
@@ -60,7 +62,7 @@ def revisit_scores(tour, claims: dict[int, int]) -> dict:
 
 @pytest.mark.slow
 def test_revisit_detection_finds_the_loop(mapped):
-    tour, _world, claims, _new = mapped
+    tour, _world, claims, _new, _changes = mapped
     s = revisit_scores(tour, claims)
     print(f"\nmapper revisits on the simulated tour (seed {SEED}, {FRAMES} frames, {SIZE[0]}x{SIZE[1]}): {s}")
     assert s["loop_found"] >= 0.5 * s["loop_frames"], s
@@ -68,17 +70,16 @@ def test_revisit_detection_finds_the_loop(mapped):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason=(
-    "measured (seed 0, 240 frames, 160x120): the mapper's places (resolver + re-anchoring on revisits) start "
-    "within 3 frames of 5 of the 13 area changes (4 of 13 by view area), 1.25 spurious places per 100 frames. "
-    "service/mapper.py builds a thesis-mode LocationResolver and ignores core.resolver_mode (default "
-    "'category', which meets the target in test_sim_segmentation.py)"))
 def test_mapper_places_follow_the_areas(mapped):
+    """The map's place changes (a new place, or a revisit switching to a known one) against the camera's area
+    changes: issue 7's target, a change within 3 frames of each area change and at most 1 spurious change per 100
+    frames. New places alone are printed too: entering an area seen before should join its place, not add one."""
     from tests.simulator.test_sim_pipeline import segmentation_scores
 
-    tour, world, _claims, new = mapped
-    by_position = segmentation_scores(new, area_changes(tour), len(tour))
-    by_view = segmentation_scores(new, area_changes(view_fractions(world, tour).argmax(axis=1)), len(tour))
-    print(f"\nmapper places vs camera area: {by_position}\nmapper places vs view area:   {by_view}")
-    best = max((by_position, by_view), key=lambda s: s["detected"])
-    assert best["detected"] == best["changes"] and best["spurious_per_100"] <= 1.0, best
+    tour, world, _claims, new, changes = mapped
+    by_position = segmentation_scores(changes, area_changes(tour), len(tour))
+    by_view = segmentation_scores(changes, area_changes(view_fractions(world, tour).argmax(axis=1)), len(tour))
+    print(f"\nmapper place changes vs camera area: {by_position}\nmapper place changes vs view area:   {by_view}"
+          f"\nmapper new places vs camera area:    {segmentation_scores(new, area_changes(tour), len(tour))}")
+    assert by_position["detected"] == by_position["changes"], by_position
+    assert by_position["spurious_per_100"] <= 1.0, by_position
