@@ -10,13 +10,16 @@ import uuid
 import pytest
 
 PG_HOST = os.environ.get("SEMSLAM_TEST_PG", "postgres@127.0.0.1:5432")
-_pg_reason: str | None = None
 
 
 def _pg_admin():
+    """An autocommit connection to a maintenance database (``postgres``, else ``test``)."""
     import psycopg
 
-    return psycopg.connect(f"postgresql://{PG_HOST}/postgres", autocommit=True, connect_timeout=3)
+    try:
+        return psycopg.connect(f"postgresql://{PG_HOST}/postgres", autocommit=True, connect_timeout=3)
+    except psycopg.OperationalError:
+        return psycopg.connect(f"postgresql://{PG_HOST}/test", autocommit=True, connect_timeout=3)
 
 
 @pytest.fixture(scope="session")
