@@ -55,9 +55,13 @@ def run(args: argparse.Namespace) -> int:
     finally:
         store.close()
     if args.output == "-":
-        sys.stdout.write(text)
-        if not text.endswith("\n"):
-            sys.stdout.write("\n")
+        try:
+            sys.stdout.write(text if text.endswith("\n") else text + "\n")
+            sys.stdout.flush()
+        except BrokenPipeError:  # e.g. `semslam export ... | head`
+            import os
+
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     else:
         with open(args.output, "w", encoding="utf-8") as f:
             f.write(text)
