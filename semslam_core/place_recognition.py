@@ -29,11 +29,11 @@ class FilterConfig:
     gamma: float = 0.9
     max_step: int = 2
     step_weights: tuple[float, ...] = (1.0, 0.5, 0.5)  # support factor for |d| = 0, 1, 2, ... (last one repeats)
-    z_floor: float = 2.0
-    z_scale: float = 4.0
+    z_floor: float = 1.0
+    z_scale: float = 3.0
     inlier_floor: float = 10.0
     inlier_scale: float = 50.0
-    threshold: float = 3.0
+    threshold: float = 8.0
     keep: int = 64  # hypotheses carried to the next frame
 
 

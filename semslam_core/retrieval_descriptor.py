@@ -32,8 +32,8 @@ class FeatureConfig:
     n_levels: int = 4
     scale_factor: float = 1.2
     gradient_size: tuple[int, int] = (64, 48)  # (width, height) the gradient grid is computed on
-    gradient_cells: tuple[int, int] = (4, 4)  # (rows, cols)
-    gradient_bins: int = 8
+    gradient_cells: tuple[int, int] = (6, 8)  # (rows, cols): 8x8-pixel cells on 64x48
+    gradient_bins: int = 6
     min_gradient_energy: float = 2.0  # mean gradient magnitude below this (near-black tunnel frames): no vector
 
 

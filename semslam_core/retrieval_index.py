@@ -3,9 +3,12 @@ calls (scipy.sparse inverted files, numpy / faiss for dense vectors), never a Py
 
 Rows are positions 0..n-1 in insertion order; the caller maps rows to frame ids. Each channel scores the query
 against every stored row (sparse: through the inverted file, touching only the postings of the query's terms;
-dense: exact numpy up to ``exact_limit`` rows, a faiss HNSW graph beyond). Channels are fused by z-scores against
-the distribution of the query's similarities over the stored rows (RTAB-Map's likelihood normalisation), so the
-fusion needs no per-dataset scale: ``fused = sum_c w_c * z_c / sum_c w_c`` over the channels present in the query.
+dense: exact faiss flat index up to ``exact_limit`` rows, a faiss HNSW graph beyond). Channels are fused by
+z-scores against
+the distribution of the query's similarities over the stored rows (RTAB-Map's likelihood normalisation), so
+the fusion needs no per-dataset scale: ``fused = sum_c w_c * z_c`` over the channels present in the query (a
+weighted sum: measured better than the mean on both benchmark sets, because a channel that carries nothing on a
+dataset then does not halve the others).
 """
 
 from __future__ import annotations
@@ -24,8 +27,9 @@ class SparseChannel:
     query q: ``sum_t tf_q(t) idf(t)^2 tf_d(t) / ||tf_q idf||``, with ``tf_d`` the L2-normalised term counts of d
     and ``idf(t) = log(N / df(t))`` at query time."""
 
-    def __init__(self, merge_every: int = 1024):
+    def __init__(self, merge_every: int = 1024, max_df: float = 0.05):
         self.merge_every = merge_every
+        self.max_df = max_df  # terms in more than this share of the rows are stop words: skipped by queries
         self.n = 0
         self._main = sp.csr_matrix((0, 0), dtype=np.float32)  # (terms, rows)
         self._main_rows = 0
@@ -104,7 +108,7 @@ class SparseChannel:
         known = u < len(self._df)
         u, w = u[known], w[known]
         df = self._df[u]
-        keep = df > 0
+        keep = (df > 0) & ((df <= self.max_df * self.n) | (self.n < 200))
         u, w, df = u[keep], w[keep], df[keep]
         if len(u) == 0:
             return None
@@ -137,7 +141,7 @@ class DenseChannel:
     """Unit vectors; rows without a vector are zero. Exact numpy inner products up to ``exact_limit`` rows,
     then a faiss HNSW graph (inner product) over the rows, kept up to date incrementally."""
 
-    def __init__(self, dim: int, exact_limit: int = 20_000, hnsw_m: int = 32, ef_search: int = 96):
+    def __init__(self, dim: int, exact_limit: int = 20_000, hnsw_m: int = 16, ef_search: int = 96):
         self.dim = dim
         self.exact_limit = exact_limit
         self.hnsw_m = hnsw_m
@@ -147,6 +151,8 @@ class DenseChannel:
         self._valid = np.zeros(1024, bool)
         self._hnsw: faiss.IndexHNSWFlat | None = None
         self._hnsw_rows = 0
+        self._flat: faiss.IndexFlatIP | None = None
+        self._flat_rows = 0
 
     @property
     def matrix(self) -> np.ndarray:
@@ -172,8 +178,27 @@ class DenseChannel:
             self._sync_hnsw()
         return row
 
+    def bulk_add(self, vectors: list[np.ndarray | None]) -> None:
+        """Many rows at once (restore): one copy, one HNSW insertion batch."""
+        need = self.n + len(vectors)
+        if need > len(self._x):
+            cap = max(need, 2 * len(self._x))
+            x = np.zeros((cap, self.dim), np.float32)
+            x[: self.n] = self._x[: self.n]
+            valid = np.zeros(cap, bool)
+            valid[: self.n] = self._valid[: self.n]
+            self._x, self._valid = x, valid
+        for i, v in enumerate(vectors):
+            if v is not None:
+                self._x[self.n + i] = np.asarray(v, np.float32).reshape(self.dim)
+                self._valid[self.n + i] = True
+        self.n = need
+        if self._hnsw is not None or self.n > self.exact_limit:
+            self._sync_hnsw()
+
     def _sync_hnsw(self) -> None:
         if self._hnsw is None:
+            self._flat = None  # the graph takes over
             self._hnsw = faiss.IndexHNSWFlat(self.dim, self.hnsw_m, faiss.METRIC_INNER_PRODUCT)
             self._hnsw.hnsw.efSearch = self.ef_search
         if self._hnsw_rows < self.n:
@@ -184,13 +209,17 @@ class DenseChannel:
         return self._x[rows] @ q
 
     def top(self, q: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray | None]:
-        """(top-k rows, all scores or None). Exact below ``exact_limit`` (all scores returned), HNSW above."""
+        """(top-k rows, None): exact (faiss flat inner product, one thread) below ``exact_limit`` rows, HNSW
+        above. Callers estimate score statistics from a sample of rows (``row_scores``)."""
         if self._hnsw is None:
-            s = self.matrix @ q
-            k = min(k, self.n)
-            top = np.argpartition(-s, k - 1)[:k] if k < self.n else np.arange(self.n)
-            return top, s
-        _, idx = self._hnsw.search(q[None, :], min(k, self.n))
+            if self._flat is None:
+                self._flat = faiss.IndexFlatIP(self.dim)
+            if self._flat_rows < self.n:
+                self._flat.add(self._x[self._flat_rows : self.n])
+                self._flat_rows = self.n
+            _, idx = self._flat.search(q[None, :], min(k, self.n))
+        else:
+            _, idx = self._hnsw.search(q[None, :], min(k, self.n))
         idx = idx[0]
         return idx[idx >= 0].astype(np.int64), None
 
@@ -198,8 +227,9 @@ class DenseChannel:
 @dataclass
 class ChannelWeights:
     words: float = 1.0
-    gradient: float = 1.0
+    gradient: float = 2.0
     layout: float = 0.5
+    normalise: bool = False  # True: fused = weighted mean of the channels' z-scores (default: weighted sum)
 
 
 @dataclass
@@ -258,8 +288,8 @@ class RetrievalIndex:
         empty = np.zeros(0, np.int64)
         self.words.bulk_add([q.words if q.words is not None else empty for q in queries])
         self.layout.bulk_add([q.layout if q.layout is not None else empty for q in queries])
-        for robot_id, seq, q in zip(robots, seqs, queries, strict=True):
-            self.gradient.add(q.gradient)
+        self.gradient.bulk_add([q.gradient for q in queries])
+        for robot_id, seq in zip(robots, seqs, strict=True):
             self._add_meta(robot_id, seq)
 
     def _add_meta(self, robot_id: str, seq: int) -> int:
@@ -301,11 +331,22 @@ class RetrievalIndex:
             ok &= ~((self._robot[: self.n] == code) & (self._seq[: self.n] > seq - window))
         return ok
 
-    def _stats(self, s: np.ndarray, ok: np.ndarray) -> tuple[float, float]:
-        v = s[ok]
-        if len(v) < 2:
+    @staticmethod
+    def _stats(s: np.ndarray, ok: np.ndarray, excluded: np.ndarray | None = None) -> tuple[float, float]:
+        """Mean and standard deviation of the scores of the allowed rows (sums, no copy of the allowed rows)."""
+        if excluded is None:
+            v = s[ok]
+            if len(v) < 2:
+                return 0.0, 1.0
+            return float(v.mean()), float(v.std()) + 1e-6
+        n = len(s) - len(excluded)
+        if n < 2:
             return 0.0, 1.0
-        return float(v.mean()), float(v.std()) + 1e-6
+        ex = s[excluded].astype(np.float64)
+        total = float(s.sum(dtype=np.float64)) - float(ex.sum())
+        sq = float(np.dot(s, s)) - float(np.dot(ex, ex))
+        mean = total / n
+        return mean, float(np.sqrt(max(sq / n - mean * mean, 0.0))) + 1e-6
 
     def query(self, q: Query, allowed: np.ndarray, k: int = 20, extra_rows: np.ndarray | None = None) -> Retrieved:
         """Top ``k`` allowed rows of each channel, their union (+ ``extra_rows``) scored by every channel and
@@ -314,6 +355,8 @@ class RetrievalIndex:
         if self.n == 0 or not allowed.any():
             return empty
         w = self.weights
+        excluded = np.flatnonzero(~allowed)
+        n_allowed = self.n - len(excluded)
         per: dict[str, tuple[np.ndarray | None, float, float, float]] = {}  # name -> (all scores, mean, std, w)
         cand: list[np.ndarray] = []
         for name, ch, terms, weight in (("words", self.words, q.words, w.words),
@@ -323,10 +366,10 @@ class RetrievalIndex:
             s = ch.scores(terms)
             if s is None:
                 continue
-            s = np.where(allowed, s, -np.inf)
-            kk = min(k, int(allowed.sum()))
+            m, sd = self._stats(s, allowed, excluded)
+            s[excluded] = -np.inf
+            kk = min(k, n_allowed)
             cand.append(np.argpartition(-s, kk - 1)[:kk])
-            m, sd = self._stats(s, allowed)
             per[name] = (s, m, sd, weight)
         if q.gradient is not None and w.gradient > 0:
             gq = np.asarray(q.gradient, np.float32)
@@ -365,6 +408,7 @@ class RetrievalIndex:
             zs[name] = z
             fused += weight * z
             total += weight
-        fused /= np.float32(total)
+        if w.normalise:
+            fused /= np.float32(total)
         order = np.argsort(-fused, kind="stable")
         return Retrieved(rows[order], fused[order], {n: z[order] for n, z in zs.items()})

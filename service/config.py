@@ -50,13 +50,12 @@ class CoreSettings(_Section):
 
 
 class RevisitSettings(_Section):
-    """Revisit (loop-closure) detection and the mapper's keyframe policy (docs/readme/35-revisit.md has the
-    measurements behind the defaults)."""
+    """Revisit (loop-closure) detection (docs/readme/35-revisit.md has the measurements behind the defaults).
+    The keyframe sampling is ``storage.frame_sample_every``; revisit recall needs it at 1 (measured)."""
 
     enabled: bool = True
-    keyframe_every: int = Field(1, ge=1, description="keep every n-th frame besides place starts and revisits")
     recent_window: int = Field(20, ge=0, description="a robot's last n frames are never revisit candidates")
-    threshold: float = Field(3.0, ge=0.0, description="accumulated revisit score that declares a revisit")
+    threshold: float = Field(8.0, ge=0.0, description="accumulated revisit score that declares a revisit")
     gamma: float = Field(0.9, ge=0.0, lt=1.0, description="temporal filter: decay of the previous hypotheses")
     max_step: int = Field(2, ge=0, le=8, description="temporal filter: keyframes a hypothesis may advance per frame")
     retrieve_k: int = Field(20, ge=1, le=1000, description="retrieval candidates per channel")
@@ -66,7 +65,7 @@ class RevisitSettings(_Section):
     new_word_distance: int = Field(40, ge=1, le=256, description="Hamming bits beyond which a new visual word starts")
     max_words: int = Field(20_000, ge=1, description="visual vocabulary size cap (bounds the per-frame cost)")
     words_weight: float = Field(1.0, ge=0.0, description="fusion weight of the visual-word channel")
-    gradient_weight: float = Field(1.0, ge=0.0, description="fusion weight of the gradient-grid channel")
+    gradient_weight: float = Field(2.0, ge=0.0, description="fusion weight of the gradient-grid channel")
     layout_weight: float = Field(0.5, ge=0.0, description="fusion weight of the ART category layout channel")
     semantic_weight: float = Field(0.0, ge=0.0, description="evidence weight of the thesis FIS similarity")
     ransac_threshold: float = Field(1.0, gt=0.0, description="RANSAC reprojection threshold (original pixels)")

@@ -35,7 +35,6 @@ import cv2
 import numpy as np
 
 from semslam_core.fuzzy_art import FuzzyART
-from semslam_core.location_resolver import LocationResolver
 from semslam_core.patch_grid import PatchGrid, check_frame, patch_view, to_bgr_uint8
 from semslam_core.patch_memory import PatchMemory, PatchRecord
 from semslam_core.patch_signature import SignatureConfig
@@ -101,7 +100,7 @@ class LookupCandidate:
 
 @dataclass
 class _Robot:
-    resolver: LocationResolver
+    resolver: object  # semslam_core.location_resolver.LocationResolver
     place_id: int | None = None
     session_id: int | None = None
     frames: int = 0  # frames processed in this process
@@ -110,14 +109,15 @@ class _Robot:
 
 
 def core_config(settings) -> CoreConfig:
+    """CoreConfig from ``settings.core`` (fields the settings do not have keep CoreConfig's defaults)."""
     c = settings.core
+    extra = {name: getattr(c, name) for name in ("resolver_mode", "category_weight", "layout_weight",
+                                                  "category_threshold", "hysteresis_frames") if hasattr(c, name)}
     return CoreConfig(grid=PatchGrid(cols=c.grid_cols, rows=c.grid_rows),
                       signature=SignatureConfig(channels=tuple(c.channels)), vigilance=c.vigilance,
                       alpha=c.choice_alpha, beta=c.learning_beta, place_threshold=c.place_threshold,
                       size_weight=c.size_weight, quadrant_weight=c.quadrant_weight,
-                      relationship_weight=c.relationship_weight, resolver_mode=c.resolver_mode,
-                      category_weight=c.category_weight, layout_weight=c.layout_weight,
-                      category_threshold=c.category_threshold, hysteresis_frames=c.hysteresis_frames)
+                      relationship_weight=c.relationship_weight, **extra)
 
 
 def revisit_config(settings) -> RevisitConfig:

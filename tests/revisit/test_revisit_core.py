@@ -103,9 +103,9 @@ def test_dense_channel_exact_and_hnsw_agree_with_numpy():
         approx.add(v)
     q = x[17] + 0.05 * rng.normal(size=16).astype(np.float32)
     want = np.argsort(-(x @ q))[:10]
-    top, scores = exact.top(q, 10)
+    top, _ = exact.top(q, 10)
     assert set(top.tolist()) == set(want.tolist())
-    np.testing.assert_allclose(scores, x @ q, rtol=1e-5)
+    np.testing.assert_allclose(exact.row_scores(q, top), x[top] @ q, rtol=1e-5)
     top_a, none = approx.top(q, 10)
     assert none is None and top_a[0] == want[0] and len(set(top_a.tolist()) & set(want.tolist())) >= 8
 
@@ -149,7 +149,7 @@ def test_word_matches_and_geometric_check():
 def test_gradient_grid_and_layout_terms():
     assert gradient_grid(np.zeros((32, 64), np.uint8)) is None  # flat (tunnel) frame: no vector
     v = gradient_grid(world(width=200)[:, :160])
-    assert v.shape == (128,) and abs(float(np.linalg.norm(v)) - 1) < 1e-5
+    assert v.shape == (288,) and abs(float(np.linalg.norm(v)) - 1) < 1e-5
     terms = layout_terms(np.array([[0, 0, 1], [2, -1, 1]]))
     assert set((terms // 10).tolist()) == {0, 1, 2} and (terms % 10 == 0).sum() == 5
 
