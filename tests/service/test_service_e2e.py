@@ -3,7 +3,9 @@ SIGTERM then restart continues the same map."""
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import signal
 import time
 
@@ -28,8 +30,31 @@ def _replay(listing, endpoint, *extra):
                      "--no-progress", *extra])
 
 
-def test_replay_builds_the_map_and_a_restart_continues_it(tmp_path):
-    url = f"sqlite:///{tmp_path / 'map.db'}"
+PG_HOST = os.environ.get("SEMSLAM_TEST_PG", "postgres@127.0.0.1:5432")
+
+
+@pytest.fixture(params=["sqlite", pytest.param("postgresql", marks=pytest.mark.postgres)])
+def db_url(request, tmp_path):
+    """A fresh map: a SQLite file, or a new PostgreSQL database on 127.0.0.1:5432 (skips without a server)."""
+    if request.param == "sqlite":
+        yield f"sqlite:///{tmp_path / 'map.db'}"
+        return
+    import psycopg
+
+    name = f"semslam_service_{os.getpid()}"
+    try:
+        with psycopg.connect(f"postgresql://{PG_HOST}/postgres", autocommit=True, connect_timeout=3) as conn:
+            conn.execute(f'DROP DATABASE IF EXISTS "{name}"')
+            conn.execute(f'CREATE DATABASE "{name}"')
+    except Exception as exc:
+        pytest.skip(f"PostgreSQL not reachable at {PG_HOST}: {exc}")
+    yield f"postgresql+psycopg://{PG_HOST}/{name}"
+    with contextlib.suppress(Exception), psycopg.connect(f"postgresql://{PG_HOST}/postgres", autocommit=True) as conn:
+        conn.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+
+
+def test_replay_builds_the_map_and_a_restart_continues_it(tmp_path, db_url):
+    url = db_url
     run1 = write_sequence(tmp_path / "run1", "aaaabbbb")
     run2 = write_sequence(tmp_path / "run2", "cccc")
 
