@@ -32,7 +32,8 @@ def build_parser() -> argparse.ArgumentParser:
             if exc.name == f"service.cmd_{name}":
                 continue  # subcommand not built yet
             raise
-        cmd = sub.add_parser(name.replace("_", "-"), help=module.HELP, description=module.HELP)
+        # argparse %-formats help strings (not descriptions): a literal "100%" must not crash --help
+        cmd = sub.add_parser(name.replace("_", "-"), help=module.HELP.replace("%", "%%"), description=module.HELP)
         module.add_arguments(cmd)
         cmd.set_defaults(func=module.run)
     return parser

@@ -20,3 +20,14 @@ def test_entry_point_runs_as_module():
     out = subprocess.run([sys.executable, "-m", "service.cli", "--help"], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0
     assert "usage: semslam" in out.stdout
+
+
+def test_help_lists_every_subcommand(capsys):
+    import pytest
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--help"])
+    assert exc.value.code == 0
+    listed = capsys.readouterr().out
+    for name in ("serve", "replay", "run-sequence", "evaluate", "simulate", "export", "demo"):
+        assert name in listed
