@@ -98,3 +98,35 @@ def test_two_robots_share_the_map_and_bad_frames_are_rejected(tmp_path):
             raise AssertionError("bad frame accepted")
     assert store.stats() == before
     mapper.close()
+
+
+def test_lookup_from_other_threads_while_mapping():
+    import threading
+
+    frames, _ = two_traversals(16)
+    store = open_map_store("sqlite://")
+    mapper = Mapper(store, _settings())
+    _run(mapper, frames[:4])
+    errors: list[BaseException] = []
+    stop = threading.Event()
+
+    def reader():
+        try:
+            for _ in range(200):  # bounded
+                if stop.is_set():
+                    break
+                for c in mapper.lookup(image=frames[20], k=3):
+                    assert c.frame_id is not None
+        except BaseException as exc:  # pragma: no cover - reported below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=reader) for _ in range(2)]
+    for t in threads:
+        t.start()
+    _run(mapper, frames[4:], start=4)
+    stop.set()
+    for t in threads:
+        t.join(timeout=60)
+    assert not errors
+    assert store.stats()["frames"] == len(frames)
+    mapper.close()
