@@ -20,8 +20,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--pr-plot", default=None, help="PR curve PNG (default: <results>.pr.png)")
     parser.add_argument("--similarity-plot", default=None,
                         help="similarity-over-frames PNG (default: <results>.similarity.png)")
-    parser.add_argument("--place-threshold", type=float, default=5.0,
-                        help="place threshold drawn on the similarity plot (default 5.0)")
+    parser.add_argument("--place-threshold", type=float, default=None,
+                        help="place threshold to draw on the similarity plot (e.g. 5.0 for the thesis resolver, "
+                        "core.category_threshold for the category resolver; default: none)")
     parser.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
 
 
