@@ -33,7 +33,7 @@ class FilterConfig:
     z_scale: float = 3.0
     inlier_floor: float = 10.0
     inlier_scale: float = 50.0
-    threshold: float = 8.0
+    threshold: float = 14.0
     keep: int = 64  # hypotheses carried to the next frame
 
 

@@ -55,7 +55,7 @@ class RevisitSettings(_Section):
 
     enabled: bool = True
     recent_window: int = Field(20, ge=0, description="a robot's last n frames are never revisit candidates")
-    threshold: float = Field(8.0, ge=0.0, description="accumulated revisit score that declares a revisit")
+    threshold: float = Field(14.0, ge=0.0, description="accumulated revisit score that declares a revisit")
     gamma: float = Field(0.9, ge=0.0, lt=1.0, description="temporal filter: decay of the previous hypotheses")
     max_step: int = Field(2, ge=0, le=8, description="temporal filter: keyframes a hypothesis may advance per frame")
     retrieve_k: int = Field(20, ge=1, le=1000, description="retrieval candidates per channel")
