@@ -40,7 +40,10 @@ class RevisitConfig:
     verify_top: int = 8  # candidates that get the geometric check
     semantic_weight: float = 0.0  # evidence from the FIS similarity: w * max(s - 5, 0) / 3.31
     cache_size: int = 4096  # keyframes whose keypoints / descriptors stay in memory
-    exact_limit: int = 20_000  # dense channel: exact numpy up to this many rows, then HNSW
+    exact_limit: int = 20_000  # dense channel: exact up to this many rows, then HNSW
+    # a frame whose gradient grid matches the robot's previous frame above this cosine adds no evidence (the robot
+    # stands still: rehearsal, as RTAB-Map merges such frames); > 1 disables
+    stationary_similarity: float = 0.98
 
 
 @dataclass
@@ -87,6 +90,7 @@ class RevisitDetector:
         self._row_of: dict[int, int] = {}
         self._cache: OrderedDict[int, tuple[Features, np.ndarray, SemanticDescriptor | None]] = OrderedDict()
         self._filters: dict[str, TemporalFilter] = {}
+        self._last_gradient: dict[str, np.ndarray | None] = {}
 
     def __len__(self) -> int:
         return len(self.keys)
@@ -174,6 +178,11 @@ class RevisitDetector:
         extra = [self.index.row_at(code, rank) for code, rank in filt.predicted()]
         extra_rows = np.array([r for r in extra if r is not None], np.int64)
         rows, fused, inl, sem, e = self._score(vectors, allowed, extra_rows)
+        last = self._last_gradient.get(robot_id)
+        self._last_gradient[robot_id] = vectors.gradient
+        if last is not None and vectors.gradient is not None and \
+                float(last @ vectors.gradient) > c.stationary_similarity:
+            e = np.zeros_like(e)
         if len(rows) == 0:
             filt.reset()
             return Detection([], None)

@@ -71,6 +71,8 @@ class RevisitSettings(_Section):
     ransac_threshold: float = Field(1.0, gt=0.0, description="RANSAC reprojection threshold (original pixels)")
     geometric_model: str = Field("fundamental", pattern="^(fundamental|homography)$")
     cache_size: int = Field(4096, ge=16, description="keyframes whose keypoints stay in memory")
+    stationary_similarity: float = Field(0.98, gt=0.0, description="gradient-grid cosine to the robot's previous "
+                                         "frame above which a frame adds no revisit evidence (standing still)")
     thumbnail_width: int = Field(160, ge=0, le=1024, description="stored JPEG thumbnail width (0: none)")
 
 

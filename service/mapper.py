@@ -131,7 +131,7 @@ def revisit_config(settings) -> RevisitConfig:
         weights=ChannelWeights(r.words_weight, r.gradient_weight, r.layout_weight),
         new_word_distance=r.new_word_distance, max_words=r.max_words, recent_window=r.recent_window,
         retrieve_k=r.retrieve_k, verify_top=r.verify_top, semantic_weight=r.semantic_weight,
-        cache_size=r.cache_size)
+        cache_size=r.cache_size, stationary_similarity=r.stationary_similarity)
 
 
 def _step_weights(max_step: int, default: tuple[float, ...]) -> tuple[float, ...]:
