@@ -192,3 +192,15 @@ def test_detector_finds_the_second_traversal():
     n_words = len(det.vocabulary)
     ranked = det.rank(v, k=3, exclude_key=30)
     assert ranked.candidates[0].key in truth[30] and len(det.vocabulary) == n_words and len(det) == 48
+
+
+def test_standing_still_adds_no_evidence():
+    frames, _ = two_traversals(24)
+    det = RevisitDetector()
+    for i, f in enumerate(frames[:24]):
+        det.add("r", i, i, det.describe(f))
+    scores = []
+    for t in range(8):  # the robot parks at a mapped spot: the first frame is evidence, the rest only decay
+        d = det.detect("r", 100 + t, det.describe(frames[24 + 5]))
+        scores.append(d.candidates[0].score)
+    assert scores[0] > 0 and all(b < a for a, b in zip(scores[1:], scores[2:], strict=False))
