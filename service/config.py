@@ -81,9 +81,11 @@ class StorageSettings(_Section):
 
     database_url: str = Field("sqlite:///semslam.db", description="SQLAlchemy URL (sqlite:/// or postgresql+psycopg://)")
     keep_last_frames: int | None = Field(
-        20, ge=0, description="retention: keep each place's reference frame and its last N other frames (None: all)")
+        None, ge=0, description="retention (opt-in): keep each place's reference frame and its last N other frames "
+        "(None: all; pruned frames are no revisit candidates)")
     frame_sample_every: int = Field(
-        10, ge=0, description="besides keyframes (new place / revisit), keep every Nth frame (0: keyframes only)")
+        1, ge=0, description="besides keyframes (new place / revisit), keep every Nth frame (0: keyframes only; "
+        "revisit recall needs 1, measured)")
     busy_timeout_s: float = Field(30.0, gt=0.0, description="how long a SQLite reader / writer waits for a lock")
     frames_per_transaction: int = Field(
         1, ge=1, le=100, description="processed frames per database transaction (a crash loses at most these)")
