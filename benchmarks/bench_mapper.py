@@ -28,7 +28,7 @@ import numpy as np  # noqa: E402
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-STAGES = ("describe", "vectors", "revisit", "store", "total")
+STAGES = ("prepare", "describe", "vectors", "revisit", "store", "total")
 
 
 def _pct(xs, q):

@@ -99,10 +99,16 @@ class RevisitDetector:
     def describe(self, image: np.ndarray, category_grid: np.ndarray | None = None,
                  descriptor: SemanticDescriptor | None = None, learn: bool = True) -> KeyframeVectors:
         """Retrieval vectors of a frame. ``learn``: new visual words may be created (keyframes only)."""
-        feats = self.extractor.features(image)
+        return self.vectors(self.extractor.features(image), self.extractor.gradient(image), category_grid,
+                            descriptor, learn=learn)
+
+    def vectors(self, feats: Features, gradient: np.ndarray | None, category_grid: np.ndarray | None = None,
+                descriptor: SemanticDescriptor | None = None, learn: bool = True) -> KeyframeVectors:
+        """``describe`` from features computed elsewhere (e.g. by a caller's own ``FeatureExtractor``, outside a
+        lock): only the vocabulary step touches shared state."""
         words = self.vocabulary.quantize(feats.descriptors, learn=learn) if len(feats) else np.zeros(0, np.int64)
         layout = layout_terms(category_grid) if category_grid is not None else None
-        return KeyframeVectors(feats, words, self.extractor.gradient(image), layout, descriptor)
+        return KeyframeVectors(feats, words, gradient, layout, descriptor)
 
     # ---- index
     def add(self, robot_id: str, seq: int, key: int, vectors: KeyframeVectors) -> int:
@@ -162,8 +168,8 @@ class RevisitDetector:
             feats, words, desc = stored
             if len(vectors.features) and len(feats):
                 inl[i] = self.verifier.inliers(vectors.features, feats, vectors.words, words)
-            if vectors.descriptor is not None and desc is not None:
-                sem[i] = semantic_similarity(desc, vectors.descriptor, self.fis)
+            if c.semantic_weight > 0 and vectors.descriptor is not None and desc is not None:
+                sem[i] = semantic_similarity(desc, vectors.descriptor, self.fis)  # only when it weighs in
         e = evidence(fused, inl, c.filter)
         if c.semantic_weight > 0:
             e = e + c.semantic_weight * np.nan_to_num(np.maximum(sem - 5.0, 0.0) / 3.31)

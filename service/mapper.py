@@ -20,7 +20,8 @@ Per frame (one storage transaction):
 On start the ART network, patch memory, visual vocabulary and retrieval index are restored from the store, and
 each robot's current place / reference frame from its robot state, so a restart continues the same map.
 One ART network and one map are shared by all robots; each robot has its own resolver, current place and
-temporal filter. Thread-safe: one internal lock around ``process_frame`` and ``lookup``.
+temporal filter. Thread-safe: one internal lock around the shared state (ART network, vocabulary, index, robots,
+writes); what depends on the frame alone (patch signatures, ORB, gradient grid, thumbnail) is computed before it.
 """
 
 from __future__ import annotations
@@ -37,11 +38,12 @@ import numpy as np
 from semslam_core.fuzzy_art import FuzzyART
 from semslam_core.patch_grid import PatchGrid, check_frame, patch_view, to_bgr_uint8
 from semslam_core.patch_memory import PatchMemory, PatchRecord
-from semslam_core.patch_signature import SignatureConfig
-from semslam_core.pipeline import CoreConfig, SemanticPipeline
+from semslam_core.patch_signature import SignatureConfig, patch_signatures
+from semslam_core.pipeline import CoreConfig, FrameDescription, SemanticPipeline
 from semslam_core.place_recognition import FilterConfig
 from semslam_core.retrieval_descriptor import (
     FeatureConfig,
+    FeatureExtractor,
     Features,
     dense_from_bytes,
     dense_to_bytes,
@@ -50,7 +52,7 @@ from semslam_core.retrieval_descriptor import (
 )
 from semslam_core.retrieval_index import ChannelWeights
 from semslam_core.revisit_detector import KeyframeVectors, RevisitConfig, RevisitDetector
-from semslam_core.semantic_descriptor import SemanticDescriptor
+from semslam_core.semantic_descriptor import SemanticDescriptor, describe
 from semslam_core.verification import GeometryConfig
 from semslam_core.visual_vocabulary import VisualVocabulary
 
@@ -96,6 +98,18 @@ class LookupCandidate:
     frame_id: int
     score: float
     verified: bool
+
+
+@dataclass
+class _Prepared:
+    """The per-frame work that touches no shared state, done before the mapper lock is taken."""
+
+    image: np.ndarray
+    signatures: np.ndarray  # patch signatures (thesis 3.1.1)
+    features: Features  # ORB keypoints
+    gradient: np.ndarray | None  # gradient-grid retrieval vector
+    thumbnail: bytes | None
+    ms: float  # time spent
 
 
 @dataclass
@@ -147,6 +161,7 @@ class Mapper:
         self.settings = settings
         self.owner = owner
         self._lock = threading.RLock()
+        self._local = threading.local()  # one FeatureExtractor (OpenCV ORB object) per thread
         self.core = core_config(settings)
         self.rcfg = revisit_config(settings)
         self.sample_every = int(getattr(settings.storage, "frame_sample_every", 1) or 0)
@@ -240,19 +255,50 @@ class Mapper:
         return desc
 
     # ------------------------------------------------------------------ per frame
+    def _prepare(self, image: np.ndarray, thumbnail: bool) -> _Prepared:
+        """Patch signatures, ORB features, gradient grid and thumbnail of a frame: pure functions of the image,
+        computed outside the lock so that two robots' frames (or a lookup) overlap on two cores."""
+        t = time.perf_counter()
+        image = check_frame(image)
+        ext = getattr(self._local, "extractor", None)
+        if ext is None:
+            ext = self._local.extractor = FeatureExtractor(self.rcfg.features)
+        sig = patch_signatures(image, self.core.grid, self.core.signature)
+        feats = ext.features(image)
+        grad = ext.gradient(image)
+        thumb = self._thumbnail(image) if thumbnail else None
+        return _Prepared(image, sig, feats, grad, thumb, (time.perf_counter() - t) * 1e3)
+
+    def _describe(self, sig: np.ndarray, learn: bool) -> FrameDescription:
+        """``SemanticPipeline.describe_frame`` from precomputed patch signatures: Fuzzy ART (learning online unless
+        ``learn=False``) -> clusters -> semantic descriptor (thesis 4.1). Needs the lock (the ART network)."""
+        t0 = time.perf_counter()
+        art = self.pipeline.art
+        n_before = art.n_categories
+        cats = art.learn(sig) if learn else art.categorize(sig)
+        t1 = time.perf_counter()
+        grid = cats.reshape(self.core.grid.rows, self.core.grid.cols)
+        descriptor = describe(grid, min_size=self.core.min_cluster_size)
+        t2 = time.perf_counter()
+        return FrameDescription(grid, sig, descriptor, list(range(n_before, art.n_categories)),
+                                {"art": (t1 - t0) * 1e3, "descriptor": (t2 - t1) * 1e3})
+
     def process_frame(self, robot_id: str, image: np.ndarray, seq: int, stamp: float,
                       source: str | None = None) -> FrameOutcome:
         """One frame of ``robot_id`` through description, resolver, revisit detection and storage."""
         from storage import FrameRecord
 
-        image = check_frame(image)
+        prep = self._prepare(image, thumbnail=True)
+        image = prep.image
+        patches = patch_view(to_bgr_uint8(image), self.core.grid)
         with self._lock:
             t0 = time.perf_counter()
-            desc = self.pipeline.describe_frame(image, learn=True)
+            desc = self._describe(prep.signatures, learn=True)
             t1 = time.perf_counter()
             rob = self._robot(robot_id)
             decision = rob.resolver.update(desc.descriptor, desc.signatures)
-            vectors = self.detector.describe(image, desc.category_grid, desc.descriptor, learn=True)
+            vectors = self.detector.vectors(prep.features, prep.gradient, desc.category_grid, desc.descriptor,
+                                            learn=True)
             t2 = time.perf_counter()
             det = self.detector.detect(robot_id, seq, vectors, k=5) if self.settings.revisit.enabled else None
             t3 = time.perf_counter()
@@ -296,15 +342,14 @@ class Mapper:
                                       session_id=rob.session_id, kind=kind_frame,
                                       category_grid=desc.category_grid, descriptor=desc.descriptor.to_dict(),
                                       vectors=self._vectors_bytes(robot_id, seq, vectors),
-                                      thumbnail=self._thumbnail(image), similarity=float(decision.similarity),
+                                      thumbnail=prep.thumbnail, similarity=float(decision.similarity),
                                       source=source)
                     frame_id = w.add_frame(rec)
                     if new_place:
                         w.set_reference_frame(place_id, frame_id)
                 if edge is not None:
                     w.add_edge(edge[0], edge[1], edge[2], score=edge[3], robot_id=robot_id, stamp=stamp)
-                changed = self.memory.update(desc.category_grid, desc.signatures,
-                                             patch_view(to_bgr_uint8(image), self.core.grid), frame_id,
+                changed = self.memory.update(desc.category_grid, desc.signatures, patches, frame_id,
                                              used=desc.used_categories)
                 for cat in changed:
                     r = self.memory.best(cat)
@@ -337,8 +382,8 @@ class Mapper:
             self.stats["frames"] += 1
             t4 = time.perf_counter()
         timings = dict(desc.timings_ms)
-        timings.update({"describe": (t1 - t0) * 1e3, "vectors": (t2 - t1) * 1e3, "revisit": (t3 - t2) * 1e3,
-                        "store": (t4 - t3) * 1e3, "total": (t4 - t0) * 1e3})
+        timings.update({"prepare": prep.ms, "describe": (t1 - t0) * 1e3, "vectors": (t2 - t1) * 1e3,
+                        "revisit": (t3 - t2) * 1e3, "store": (t4 - t3) * 1e3, "total": prep.ms + (t4 - t0) * 1e3})
         return FrameOutcome(robot_id, int(seq), float(stamp), int(place_id), new_place, float(decision.similarity),
                             frame_id, revisit, candidates, timings, kind_frame if frame_id is not None else None)
 
@@ -369,16 +414,18 @@ class Mapper:
         or any robot's filter. ``verified``: the candidate's evidence alone reaches the revisit threshold."""
         if (image is None) == (frame_id is None):
             raise ValueError("lookup needs exactly one of image or frame_id")
+        if image is not None:
+            prep = self._prepare(image, thumbnail=False)  # outside the lock
+        else:
+            rec = self.store.get_frame(int(frame_id), vectors=True, thumbnail=False)  # the store has its own locking
+            vectors = self._stored_vectors(rec)
+            exclude = int(frame_id)
         with self._lock:
             if image is not None:
-                image = check_frame(image)
-                desc = self.pipeline.describe_frame(image, learn=False)
-                vectors = self.detector.describe(image, desc.category_grid, desc.descriptor, learn=False)
+                desc = self._describe(prep.signatures, learn=False)
+                vectors = self.detector.vectors(prep.features, prep.gradient, desc.category_grid, desc.descriptor,
+                                                learn=False)
                 exclude = None
-            else:
-                rec = self.store.get_frame(int(frame_id), vectors=True, thumbnail=False)
-                vectors = self._stored_vectors(rec)
-                exclude = int(frame_id)
             det = self.detector.rank(vectors, k=k, exclude_key=exclude)
             thr = self.rcfg.filter.threshold
             return [LookupCandidate(self._place_of.get(c.key, -1), c.key, c.score, c.score >= thr)
