@@ -1,7 +1,8 @@
 """Verification of revisit candidates (beyond the thesis, with the thesis' comparison as one signal).
 
 - Geometric check: ORB descriptors matched with OpenCV's brute-force Hamming matcher (Lowe ratio test), then
-  RANSAC on the fundamental matrix (``cv2.findFundamentalMat``; epipolar geometry fits a robot that moved
+  robust estimation (OpenCV USAC_ACCURATE by default, classic RANSAC as ``method="ransac"``) of the fundamental
+  matrix (``cv2.findFundamentalMat``; epipolar geometry fits a robot that moved
   sideways); the score is the inlier count. ``findHomography`` is available as ``model="homography"``.
 - Semantic check: the thesis' Mamdani FIS similarity score of the two semantic descriptors (eq. 4.21-4.29,
   1.69..8.31), via ``comparison.compare`` and ``SimilarityFIS``.
@@ -28,7 +29,14 @@ class GeometryConfig:
     confidence: float = 0.99
     min_matches: int = 15  # fewer matches: no verdict (RANSAC on 8 points always finds 7 "inliers")
     max_iters: int = 500  # RANSAC iterations
+    # OpenCV's USAC with local optimisation (graph-cut LO, SPRT): ~6x faster than the classic FM_RANSAC at 500
+    # iterations on ~40 ratio-test matches, and it finds slightly larger consensus sets (measured, bench_mapper)
+    method: str = "usac_accurate"  # or "ransac" (cv2.FM_RANSAC / cv2.RANSAC)
     matching: str = "knn"  # "words": keypoints sharing a visual word (DBoW direct index); "knn": ratio test
+
+
+_METHODS = {"usac_accurate": cv2.USAC_ACCURATE, "ransac": cv2.FM_RANSAC}
+_H_METHODS = {"usac_accurate": cv2.USAC_ACCURATE, "ransac": cv2.RANSAC}
 
 
 class GeometricVerifier:
@@ -36,6 +44,8 @@ class GeometricVerifier:
         self.config = config or GeometryConfig()
         if self.config.model not in ("fundamental", "homography"):
             raise ValueError(f"unknown geometric model {self.config.model!r}")
+        if self.config.method not in _METHODS:
+            raise ValueError(f"unknown robust estimator {self.config.method!r}")
         self._matcher = cv2.BFMatcher(cv2.NORM_HAMMING)
 
     def inliers(self, a: Features, b: Features, words_a: np.ndarray | None = None,
@@ -62,12 +72,15 @@ class GeometricVerifier:
         c = self.config
         if len(p1) < c.min_matches:
             return 0
-        if c.model == "fundamental":
-            _, mask = cv2.findFundamentalMat(p1, p2, cv2.FM_RANSAC, c.ransac_threshold, c.confidence,
-                                             c.max_iters)
-        else:
-            _, mask = cv2.findHomography(p1, p2, cv2.RANSAC, c.ransac_threshold,
-                                         maxIters=c.max_iters, confidence=c.confidence)
+        try:
+            if c.model == "fundamental":
+                _, mask = cv2.findFundamentalMat(p1, p2, _METHODS[c.method], c.ransac_threshold, c.confidence,
+                                                 c.max_iters)
+            else:
+                _, mask = cv2.findHomography(p1, p2, _H_METHODS[c.method], c.ransac_threshold,
+                                             maxIters=c.max_iters, confidence=c.confidence)
+        except cv2.error:  # USAC asserts on degenerate point sets (no model): no geometric verdict
+            return 0
         return 0 if mask is None else int(mask.sum())
 
 

@@ -204,3 +204,22 @@ def test_standing_still_adds_no_evidence():
         d = det.detect("r", 100 + t, det.describe(frames[24 + 5]))
         scores.append(d.candidates[0].score)
     assert scores[0] > 0 and all(b < a for a, b in zip(scores[1:], scores[2:], strict=False))
+
+
+def test_robust_estimators_agree_and_degenerate_points_give_no_verdict():
+    from semslam_core.verification import GeometryConfig
+
+    w = world(width=800, seed=4)
+    a, b = route(w, 1, shift=100)[0], route(w, 1, shift=106, gain=0.9, noise=3.0, seed=9)[0]
+    other = route(world(width=800, seed=5), 1, shift=100)[0]
+    ext = FeatureExtractor()
+    fa, fb, fo = ext.features(a), ext.features(b), ext.features(other)
+    usac, classic = GeometricVerifier(), GeometricVerifier(GeometryConfig(method="ransac"))
+    assert usac.config.method == "usac_accurate"
+    for ver in (usac, classic):
+        assert ver.inliers(fa, fb) > 3 * max(ver.inliers(fa, fo), 1)
+    assert abs(usac.inliers(fa, fb) - classic.inliers(fa, fb)) <= 0.5 * classic.inliers(fa, fb)
+    same = np.zeros((40, 2), np.float32)  # every point identical: no model, no exception
+    assert usac._ransac(same, same + 1) == 0
+    with pytest.raises(ValueError, match="robust estimator"):
+        GeometricVerifier(GeometryConfig(method="lmeds"))

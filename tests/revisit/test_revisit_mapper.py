@@ -130,3 +130,24 @@ def test_lookup_from_other_threads_while_mapping():
     assert not errors
     assert store.stats()["frames"] == len(frames)
     mapper.close()
+
+
+def test_lock_free_preparation_matches_the_pipeline():
+    """Mapper._prepare + _describe (signatures and ORB outside the lock) give what describe_frame and
+    RevisitDetector.describe give on the same state (the pipeline as oracle)."""
+    frames, _ = two_traversals(6)
+    mapper = Mapper(open_map_store("sqlite://"), _settings())
+    _run(mapper, frames[:4])
+    img = frames[5]
+    prep = mapper._prepare(img, thumbnail=True)
+    mine = mapper._describe(prep.signatures, learn=False)
+    ref = mapper.pipeline.describe_frame(img, learn=False)
+    np.testing.assert_array_equal(mine.category_grid, ref.category_grid)
+    assert mine.descriptor.to_dict() == ref.descriptor.to_dict()
+    v = mapper.detector.vectors(prep.features, prep.gradient, mine.category_grid, learn=False)
+    w = mapper.detector.describe(img, ref.category_grid, learn=False)
+    np.testing.assert_array_equal(v.words, w.words)
+    np.testing.assert_allclose(v.gradient, w.gradient)
+    np.testing.assert_array_equal(v.layout, w.layout)
+    assert prep.thumbnail is not None and prep.thumbnail[:2] == b"\xff\xd8"
+    mapper.close()
