@@ -155,13 +155,15 @@ class RevisitDetector:
         return self._row_of.get(key)
 
     # ---- scoring
-    def _score(self, vectors: KeyframeVectors, allowed: np.ndarray, extra_rows: np.ndarray | None):
+    def _score(self, vectors: KeyframeVectors, allowed: np.ndarray, extra_rows: np.ndarray | None,
+               verify_top: int | None = None):
         c = self.config
+        verify_top = c.verify_top if verify_top is None else min(int(verify_top), c.verify_top)
         got = self.index.query(vectors.query(), allowed, k=c.retrieve_k, extra_rows=extra_rows)
         rows, fused = got.rows, got.fused.astype(np.float64)
         inl = np.zeros(len(rows), np.int64)
         sem = np.full(len(rows), np.nan)
-        for i in range(min(c.verify_top, len(rows))):  # a handful of candidates per frame, not the stored places
+        for i in range(min(verify_top, len(rows))):  # a handful of candidates per frame, not the stored places
             stored = self._stored(self.keys[int(rows[i])])
             if stored is None:
                 continue
@@ -195,12 +197,14 @@ class RevisitDetector:
         h = filt.update(rows, self.index.robot_of(rows), self.index.rank_of(rows), self.index.seq_of(rows), e, seq)
         return self._pack(rows, h, fused, inl, sem, k)
 
-    def rank(self, vectors: KeyframeVectors, k: int = 5, exclude_key: int | None = None) -> Detection:
-        """Read-only ranking (lookup): instantaneous evidence, no temporal filter, nothing learned or stored."""
+    def rank(self, vectors: KeyframeVectors, k: int = 5, exclude_key: int | None = None,
+             verify_top: int | None = None) -> Detection:
+        """Read-only ranking (lookup): instantaneous evidence, no temporal filter, nothing learned or stored.
+        ``verify_top`` (at most the configured one): fewer geometric checks for a cheaper answer."""
         allowed = self.index.allowed(None, None, 0)
         if exclude_key is not None and exclude_key in self._row_of:
             allowed[self._row_of[exclude_key]] = False
-        rows, fused, inl, sem, e = self._score(vectors, allowed, None)
+        rows, fused, inl, sem, e = self._score(vectors, allowed, None, verify_top)
         if len(rows) == 0:
             return Detection([], None)
         return self._pack(rows, e, fused, inl, sem, k)

@@ -426,7 +426,8 @@ class Mapper:
                 vectors = self.detector.vectors(prep.features, prep.gradient, desc.category_grid, desc.descriptor,
                                                 learn=False)
                 exclude = None
-            det = self.detector.rank(vectors, k=k, exclude_key=exclude)
+            # the geometric check only for the k candidates asked for (the fused retrieval order decides the rest)
+            det = self.detector.rank(vectors, k=k, exclude_key=exclude, verify_top=max(int(k), 1))
             thr = self.rcfg.filter.threshold
             return [LookupCandidate(self._place_of.get(c.key, -1), c.key, c.score, c.score >= thr)
                     for c in det.candidates]
