@@ -60,7 +60,7 @@ def test_run_sequence_and_evaluate(tmp_path):
 @pytest.mark.dataset
 def test_corridor_figures(datasets_dir, tmp_path, capsys):
     """The corridor through run-sequence + evaluate with the benchmark configuration (measured R@1 0.75, R@100%P
-    0.29, AUC-PR 0.65; the bounds leave room for RANSAC run-to-run noise)."""
+    0.31, AUC-PR 0.65; the bounds leave room for RANSAC run-to-run noise)."""
     from pathlib import Path
 
     cfg = Path(__file__).resolve().parents[2] / "benchmarks" / "revisit.toml"
