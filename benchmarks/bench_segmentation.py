@@ -26,9 +26,16 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 from semslam_core.pipeline import CoreConfig, SemanticPipeline  # noqa: E402
-from simulator import area_changes, build_world, iter_frames, make_tour, parse_size, view_fractions  # noqa: E402
+from simulator import (  # noqa: E402
+    area_changes,
+    build_world,
+    iter_frames,
+    make_tour,
+    parse_size,
+    segmentation_scores,
+    view_fractions,
+)
 
-TOLERANCE = 3
 VARIANTS: dict[str, CoreConfig] = {
     "thesis (threshold 5.0)": CoreConfig(resolver_mode="thesis"),
     "thesis (threshold 5.2)": CoreConfig(resolver_mode="thesis", place_threshold=5.2),
@@ -41,21 +48,6 @@ VARIANTS: dict[str, CoreConfig] = {
     "category, threshold 3.2": CoreConfig(resolver_mode="category", category_threshold=3.2),
     "category + layout rules (1.0)": CoreConfig(resolver_mode="category", layout_weight=1.0),
 }
-
-
-def segmentation_scores(new_place_frames, changes, n_frames: int) -> dict:
-    """Changes with a new place within TOLERANCE frames; new places (after frame 0) with no change within
-    TOLERANCE frames (spurious), per 100 frames."""
-    new = np.asarray(new_place_frames, dtype=np.int64)
-    new = new[new > 0]
-    changes = np.asarray(changes, dtype=np.int64)
-    if len(new) and len(changes):
-        near = np.abs(new[:, None] - changes[None, :]) <= TOLERANCE
-        detected, spurious = int(near.any(axis=0).sum()), int((~near.any(axis=1)).sum())
-    else:
-        detected, spurious = 0, len(new)
-    return {"changes": len(changes), "detected": detected, "places": len(new) + 1, "spurious": spurious,
-            "spurious_per_100": 100.0 * spurious / n_frames}
 
 
 def run_variants(frames, configs: dict[str, CoreConfig]) -> tuple[dict[str, list[int]], dict[str, float]]:

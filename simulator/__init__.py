@@ -11,7 +11,15 @@ twice. Everything is deterministic per seed.
 """
 
 from simulator.render import render, render_view, surface_labels
-from simulator.tour import TOUR, Tour, area_changes, ground_truth_revisits, make_tour, view_fractions
+from simulator.tour import (
+    TOUR,
+    Tour,
+    area_changes,
+    ground_truth_revisits,
+    make_tour,
+    segmentation_scores,
+    view_fractions,
+)
 from simulator.world import AREAS, World, build_world
 from simulator.writer import TourRun, generate_tour, iter_frames, parse_size
 
@@ -22,6 +30,7 @@ __all__ = [
     "TourRun",
     "World",
     "area_changes",
+    "segmentation_scores",
     "build_world",
     "generate_tour",
     "ground_truth_revisits",

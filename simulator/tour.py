@@ -137,6 +137,22 @@ def area_changes(tour: Tour | np.ndarray) -> np.ndarray:
     return np.flatnonzero(np.diff(area) != 0) + 1
 
 
+def segmentation_scores(new_place_frames, changes, n_frames: int, tolerance: int = 3) -> dict:
+    """Score place segmentation against the tour's truth: area ``changes`` with a new place within ``tolerance``
+    frames (detected), and new places after frame 0 with no change within ``tolerance`` frames (spurious, also
+    per 100 frames). Issue 7's target: every change detected, at most 1 spurious place per 100 frames."""
+    new = np.asarray(new_place_frames, dtype=np.int64)
+    new = new[new > 0]
+    changes = np.asarray(changes, dtype=np.int64)
+    if len(new) and len(changes):
+        near = np.abs(new[:, None] - changes[None, :]) <= tolerance
+        detected, spurious = int(near.any(axis=0).sum()), int((~near.any(axis=1)).sum())
+    else:
+        detected, spurious = 0, len(new)
+    return {"changes": len(changes), "detected": detected, "places": len(new) + 1, "spurious": spurious,
+            "spurious_per_100": 100.0 * spurious / n_frames}
+
+
 def view_fractions(world: World, tour: Tour, size: tuple[int, int] = (80, 60)) -> np.ndarray:
     """``(N, n_areas)``: per frame, the fraction of the image showing each area's walls, floor and ceiling
     (rendered at a fixed small ``size``, so it does not depend on the output resolution)."""

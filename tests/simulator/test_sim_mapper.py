@@ -87,7 +87,7 @@ def test_mapper_places_follow_the_areas(mapped):
     """The map's place changes (a new place, or a revisit switching to a known one) against the camera's area
     changes: issue 7's target, a change within 3 frames of each area change and at most 1 spurious change per 100
     frames. New places alone are printed too: entering an area seen before should join its place, not add one."""
-    from tests.simulator.test_sim_pipeline import segmentation_scores
+    from simulator import segmentation_scores
 
     tour, world, _claims, new, changes = mapped
     by_position = segmentation_scores(changes, area_changes(tour), len(tour))

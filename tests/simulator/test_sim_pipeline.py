@@ -10,23 +10,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from simulator import area_changes, build_world, make_tour
+from simulator import area_changes, build_world, make_tour, segmentation_scores
 
 pipeline = pytest.importorskip("semslam_core.pipeline")
 
 FRAMES, SIZE, SEED = 400, (320, 240), 0
-TOLERANCE = 3  # frames
-
-
-def segmentation_scores(new_place_frames: np.ndarray, changes: np.ndarray, n_frames: int) -> dict:
-    """Area changes with a new place within ``TOLERANCE`` frames, and new places (after frame 0) with no area
-    change within ``TOLERANCE`` frames (spurious), per 100 frames."""
-    new = np.asarray(new_place_frames)
-    new = new[new > 0]
-    hit = np.array([(np.abs(new - c) <= TOLERANCE).any() for c in changes]) if len(new) else np.zeros(len(changes))
-    spurious = np.array([not (np.abs(changes - n) <= TOLERANCE).any() for n in new], dtype=bool)
-    return {"changes": len(changes), "detected": int(hit.sum()), "places": len(new) + 1,
-            "spurious": int(spurious.sum()), "spurious_per_100": 100.0 * spurious.sum() / n_frames}
 
 
 def test_segmentation_scores_on_a_known_case():

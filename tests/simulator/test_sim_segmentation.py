@@ -9,29 +9,12 @@ more seeds and variants.)
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from semslam_core.pipeline import CoreConfig, SemanticPipeline
-from simulator import area_changes, build_world, iter_frames, make_tour, view_fractions
+from simulator import area_changes, build_world, iter_frames, make_tour, segmentation_scores, view_fractions
 
 FRAMES, SIZE, SEED = 400, (320, 240), 0
-TOLERANCE = 3  # frames
-
-
-def segmentation_scores(new_place_frames, changes, n_frames: int) -> dict:
-    """Changes with a new place within ``TOLERANCE`` frames; new places (after frame 0) with no change within
-    ``TOLERANCE`` frames (spurious), per 100 frames."""
-    new = np.asarray(new_place_frames, dtype=np.int64)
-    new = new[new > 0]
-    changes = np.asarray(changes, dtype=np.int64)
-    if len(new) and len(changes):
-        near = np.abs(new[:, None] - changes[None, :]) <= TOLERANCE
-        detected, spurious = int(near.any(axis=0).sum()), int((~near.any(axis=1)).sum())
-    else:
-        detected, spurious = 0, len(new)
-    return {"changes": len(changes), "detected": detected, "places": len(new) + 1, "spurious": spurious,
-            "spurious_per_100": 100.0 * spurious / n_frames}
 
 
 def test_scores_on_a_known_case():
