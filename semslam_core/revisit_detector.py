@@ -103,10 +103,13 @@ class RevisitDetector:
                             descriptor, learn=learn)
 
     def vectors(self, feats: Features, gradient: np.ndarray | None, category_grid: np.ndarray | None = None,
-                descriptor: SemanticDescriptor | None = None, learn: bool = True) -> KeyframeVectors:
+                descriptor: SemanticDescriptor | None = None, learn: bool = True,
+                nearest: tuple[np.ndarray, np.ndarray, int] | None = None) -> KeyframeVectors:
         """``describe`` from features computed elsewhere (e.g. by a caller's own ``FeatureExtractor``, outside a
-        lock): only the vocabulary step touches shared state."""
-        words = self.vocabulary.quantize(feats.descriptors, learn=learn) if len(feats) else np.zeros(0, np.int64)
+        lock): only the vocabulary step touches shared state; ``nearest``: ``vocabulary.snapshot_nearest`` of the
+        features' descriptors, computed outside the lock too."""
+        words = (self.vocabulary.quantize(feats.descriptors, learn=learn, prior=nearest) if len(feats)
+                 else np.zeros(0, np.int64))
         layout = layout_terms(category_grid) if category_grid is not None else None
         return KeyframeVectors(feats, words, gradient, layout, descriptor)
 

@@ -53,11 +53,39 @@ class VisualVocabulary:
         dist, ids = self._index.search(d, 1)
         return ids[:, 0].astype(np.int64), dist[:, 0].astype(np.int64)
 
-    def quantize(self, descriptors: np.ndarray, learn: bool = True) -> np.ndarray:
-        """Word id per descriptor. ``learn``: far descriptors become new words (each new word also absorbs the
-        later descriptors of the same batch within ``new_word_distance``). Without learning, unmatched -> -1."""
+    def snapshot_nearest(self, descriptors: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+        """``nearest`` among the words that exist now, ``(ids, distances, n_words)``, on a private copy of the
+        index: safe while another thread quantises (words are append-only and never move, so the first n rows stay
+        valid). Pass the result to ``quantize(prior=...)``, which then only searches the words added since."""
         d = self._check(descriptors)
-        ids, dist = self.nearest(d)
+        n = self._n  # read before _words: a growing _words holds the first n rows before it is swapped in
+        words = self._words[:n]
+        if n == 0 or len(d) == 0:
+            return (np.full(len(d), -1, np.int64), np.full(len(d), 8 * DESCRIPTOR_BYTES + 1, np.int64), n)
+        index = faiss.IndexBinaryFlat(8 * DESCRIPTOR_BYTES)
+        index.add(np.ascontiguousarray(words))
+        dist, ids = index.search(d, 1)
+        return ids[:, 0].astype(np.int64), dist[:, 0].astype(np.int64), n
+
+    def quantize(self, descriptors: np.ndarray, learn: bool = True,
+                 prior: tuple[np.ndarray, np.ndarray, int] | None = None) -> np.ndarray:
+        """Word id per descriptor. ``learn``: far descriptors become new words (each new word also absorbs the
+        later descriptors of the same batch within ``new_word_distance``). Without learning, unmatched -> -1.
+        ``prior``: ``snapshot_nearest`` of the same descriptors (same result, less work here)."""
+        d = self._check(descriptors)
+        if prior is None:
+            ids, dist = self.nearest(d)
+        else:
+            ids, dist, n = (np.array(prior[0], np.int64), np.array(prior[1], np.int64), int(prior[2]))
+            if len(ids) != len(d) or n > self._n:
+                raise ValueError("prior does not belong to these descriptors / this vocabulary")
+            if self._n > n and len(d):  # words added since the snapshot; ties keep the older (lower) id
+                tail = faiss.IndexBinaryFlat(8 * DESCRIPTOR_BYTES)
+                tail.add(np.ascontiguousarray(self._words[n : self._n]))
+                td, ti = tail.search(d, 1)
+                better = td[:, 0] < dist
+                ids[better] = ti[better, 0].astype(np.int64) + n
+                dist[better] = td[better, 0]
         far = dist > self.new_word_distance
         if not learn:
             ids[far] = -1

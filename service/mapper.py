@@ -109,6 +109,7 @@ class _Prepared:
     features: Features  # ORB keypoints
     gradient: np.ndarray | None  # gradient-grid retrieval vector
     thumbnail: bytes | None
+    nearest: tuple | None  # VisualVocabulary.snapshot_nearest of the ORB descriptors
     ms: float  # time spent
 
 
@@ -267,7 +268,8 @@ class Mapper:
         feats = ext.features(image)
         grad = ext.gradient(image)
         thumb = self._thumbnail(image) if thumbnail else None
-        return _Prepared(image, sig, feats, grad, thumb, (time.perf_counter() - t) * 1e3)
+        near = self.detector.vocabulary.snapshot_nearest(feats.descriptors) if len(feats) else None
+        return _Prepared(image, sig, feats, grad, thumb, near, (time.perf_counter() - t) * 1e3)
 
     def _describe(self, sig: np.ndarray, learn: bool) -> FrameDescription:
         """``SemanticPipeline.describe_frame`` from precomputed patch signatures: Fuzzy ART (learning online unless
@@ -298,7 +300,7 @@ class Mapper:
             rob = self._robot(robot_id)
             decision = rob.resolver.update(desc.descriptor, desc.signatures)
             vectors = self.detector.vectors(prep.features, prep.gradient, desc.category_grid, desc.descriptor,
-                                            learn=True)
+                                            learn=True, nearest=prep.nearest)
             t2 = time.perf_counter()
             det = self.detector.detect(robot_id, seq, vectors, k=5) if self.settings.revisit.enabled else None
             t3 = time.perf_counter()
@@ -424,7 +426,7 @@ class Mapper:
             if image is not None:
                 desc = self._describe(prep.signatures, learn=False)
                 vectors = self.detector.vectors(prep.features, prep.gradient, desc.category_grid, desc.descriptor,
-                                                learn=False)
+                                                learn=False, nearest=prep.nearest)
                 exclude = None
             # the geometric check only for the k candidates asked for (the fused retrieval order decides the rest)
             det = self.detector.rank(vectors, k=k, exclude_key=exclude, verify_top=max(int(k), 1))

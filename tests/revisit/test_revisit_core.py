@@ -223,3 +223,27 @@ def test_robust_estimators_agree_and_degenerate_points_give_no_verdict():
     assert usac._ransac(same, same + 1) == 0
     with pytest.raises(ValueError, match="robust estimator"):
         GeometricVerifier(GeometryConfig(method="lmeds"))
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 10_000), n_words=st.integers(0, 60), n_between=st.integers(0, 40),
+       learn=st.booleans())
+def test_snapshot_nearest_then_quantize_equals_quantize(seed, n_words, n_between, learn):
+    """Vocabulary search outside the lock: a snapshot taken before other frames added words, completed under the
+    lock, gives exactly what quantize alone gives (and leaves the same vocabulary)."""
+    rng = np.random.default_rng(seed)
+    base = rng.integers(0, 256, (n_words, 32), dtype=np.uint8)
+    between = rng.integers(0, 256, (n_between, 32), dtype=np.uint8)
+    pool = np.concatenate([base, between, rng.integers(0, 256, (5, 32), dtype=np.uint8)])
+    q = pool[rng.integers(0, len(pool), 30)].copy()
+    q[:, :1] ^= rng.integers(0, 4, (30, 1), dtype=np.uint8)  # near duplicates of existing / later words
+    a, b = VisualVocabulary(new_word_distance=40), VisualVocabulary(new_word_distance=40)
+    for v in (a, b):
+        v.quantize(base)
+    prior = a.snapshot_nearest(q)
+    for v in (a, b):
+        v.quantize(between)  # another robot's frame, between the snapshot and the lock
+    np.testing.assert_array_equal(a.quantize(q, learn=learn, prior=prior), b.quantize(q, learn=learn))
+    np.testing.assert_array_equal(a.words, b.words)
+    with pytest.raises(ValueError, match="prior"):
+        a.quantize(q[:3], prior=prior)
