@@ -70,10 +70,8 @@ def test_revisit_detection_finds_the_loop(mapped):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason=(
-    "measured at caabf32 (revisit threshold 8, gradient weight 2): 122 claims, 59 right, precision 0.48; "
-    "at a70957d it was 99 claims, 59 right, precision 0.60"))
 def test_most_revisit_claims_are_right(mapped):
+    """Measured at f405d89: 64 claims, 58 right (precision 0.91), recall 0.91."""
     tour, _world, claims, _new, _changes = mapped
     s = revisit_scores(tour, claims)
     assert s["precision"] >= 0.5, s
@@ -81,8 +79,9 @@ def test_most_revisit_claims_are_right(mapped):
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=False, reason=(
-    "measured at caabf32: place changes within 3 frames of 9 of the 13 area changes, 0.42 spurious per 100 frames "
-    "(new places alone: 4 of 13, 0.0); at a70957d it met the target: 13 of 13, 0.83 spurious per 100 frames"))
+    "measured at f405d89 (seed 0, 240 frames, 160x120): place changes within 3 frames of 11 of the 13 area changes, "
+    "0.83 spurious per 100 frames (new places alone: 7 of 13, 0.0). The resolver alone meets the target "
+    "(test_sim_segmentation.py); revisits re-anchoring it on known places at doorways cost the other 2"))
 def test_mapper_places_follow_the_areas(mapped):
     """The map's place changes (a new place, or a revisit switching to a known one) against the camera's area
     changes: issue 7's target, a change within 3 frames of each area change and at most 1 spurious change per 100
