@@ -83,7 +83,7 @@ _HTTP_CODES = {404: "not_found", 405: "method_not_allowed", 400: "bad_request", 
 def create_app(queries: MapQueries, settings: Any = None) -> FastAPI:
     """The FastAPI application serving ``queries`` (``settings`` is accepted for symmetry with ``HttpServer``;
     limits and the token are the query layer's)."""
-    app = FastAPI(title="semslam map API", version=API_VERSION, docs_url="/docs", redoc_url=None,
+    app = FastAPI(title="semslam map API", version=API_VERSION, docs_url=None, redoc_url=None,
                   description="Places, place graph, paths, loop-closure lookup and operator edits of a semslam map. "
                               "The same queries are served over Zenoh under semslam/v1/map/**.")
     app.state.queries = queries
@@ -206,6 +206,12 @@ def create_app(queries: MapQueries, settings: Any = None) -> FastAPI:
     @app.get("/", include_in_schema=False)
     def index() -> FileResponse:
         return FileResponse(STATIC / "index.html", media_type="text/html")
+
+    @app.get("/docs", include_in_schema=False)
+    def docs_page() -> FileResponse:
+        """The API reference, rendered from /openapi.json by a local page (FastAPI's Swagger UI loads its
+        scripts from a CDN, which operators without internet access cannot reach)."""
+        return FileResponse(STATIC / "docs.html", media_type="text/html")
 
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
     return app

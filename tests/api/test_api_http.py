@@ -387,7 +387,9 @@ def test_viewer_and_docs_are_served(client):
     assert js.status_code == 200 and "https://" not in js.text
     assert re.findall(r"https?://[^\s\"']+", js.text) == ["http://www.w3.org/2000/svg"]
     assert client.get("/static/viewer.css").status_code == 200
-    assert client.get("/docs").status_code == 200
+    docs = client.get("/docs")
+    assert docs.status_code == 200 and "/openapi.json" in docs.text
+    assert not re.search(r"""(src|href)=["']?(https?:)?//""", docs.text)  # offline too
     spec = client.get("/openapi.json").json()
     paths = set(spec["paths"])
     assert {"/api/v1/places", "/api/v1/places/{place_id}", "/api/v1/graph", "/api/v1/path", "/api/v1/lookup",
