@@ -5,7 +5,11 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}
 if [ ! -x .venv/bin/python ]; then
-  "$PY" -m venv .venv
+  if ! "$PY" -m venv .venv; then
+    echo "setup: '$PY -m venv' failed; on Debian install the venv module first: apt-get install python3-venv" >&2
+    rm -rf .venv
+    exit 1
+  fi
   .venv/bin/python -m pip install -q --upgrade pip
 fi
 stamp=.venv/.semslam-installed
