@@ -213,11 +213,11 @@ def run(args: argparse.Namespace) -> int:
 
     from service.zenoh_session import client_settings, open_session
     from simulator import generate_tour, parse_size
+    from simulator.tour import check_frames
 
     try:
         size = parse_size(args.size)
-        if args.frames < 20:
-            raise ValueError(f"--frames must be at least 20, got {args.frames}")
+        check_frames(args.frames)
     except ValueError as exc:
         print(f"semslam demo: {exc}", file=sys.stderr)
         return 2

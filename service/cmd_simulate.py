@@ -22,12 +22,12 @@ def run(args: argparse.Namespace) -> int:
     import time
 
     from simulator import generate_tour, parse_size
+    from simulator.tour import check_frames
     from simulator.writer import NOISE_SIGMA
 
     try:
         size = parse_size(args.size)
-        if args.frames < 20:
-            raise ValueError(f"--frames must be at least 20, got {args.frames}")
+        check_frames(args.frames)
     except ValueError as exc:
         print(f"semslam simulate: {exc}", file=sys.stderr)
         return 2

@@ -84,10 +84,19 @@ def _keyframes() -> tuple[np.ndarray, list[str]]:
     return np.asarray(rows), legs
 
 
+MIN_FRAMES = 20
+
+
+def check_frames(frames: int) -> int:
+    """``frames`` if a tour can be spread over that many frames; a clear ``ValueError`` otherwise."""
+    if frames < MIN_FRAMES:
+        raise ValueError(f"a tour needs at least {MIN_FRAMES} frames, got {frames}")
+    return frames
+
+
 def make_tour(world: World, frames: int, seed: int = 0) -> Tour:
     """``frames`` poses along the whole of ``TOUR`` (deterministic per ``seed``)."""
-    if frames < 20:
-        raise ValueError(f"a tour needs at least 20 frames, got {frames}")
+    check_frames(frames)
     key, key_legs = _keyframes()
     total = key[-1, 0]
     s = np.linspace(0.0, total, frames)
