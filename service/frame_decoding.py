@@ -34,6 +34,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from api import image_header
 from service import ros2_cdr
 
 __all__ = [
@@ -169,65 +170,23 @@ class PendingFrame:
     received: float = field(default_factory=time.monotonic)
 
 
-# --- compressed image headers -------------------------------------------------------------------------------------
-
-_SOF = frozenset(range(0xC0, 0xD0)) - {0xC4, 0xC8, 0xCC}
-_STANDALONE = frozenset(range(0xD0, 0xD8)) | {0x01}
-_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-_PNG_IEND = b"\x00\x00\x00\x00IEND\xaeB`\x82"
+# --- compressed image headers (api.image_header: no pixel decoding) ----------------------------------------------
 
 
 def jpeg_dimensions(buf) -> tuple[int, int]:
-    """(width, height) from the SOF segment; ``Rejected('corrupt_image')`` if the JPEG structure is broken or
-    truncated (no end-of-image marker). Walks the segment headers only (a handful per file)."""
-    mv = memoryview(buf)
-    n = len(mv)
-    if n < 4 or mv[0] != 0xFF or mv[1] != 0xD8 or mv[2] != 0xFF:
-        raise Rejected("corrupt_image", "JPEG does not start with SOI")
-    end = n
-    while end > 2 and mv[end - 1] == 0:  # tolerate zero padding after EOI
-        end -= 1
-    if end < 4 or mv[end - 2] != 0xFF or mv[end - 1] != 0xD9:
-        raise Rejected("corrupt_image", "JPEG has no EOI marker (truncated?)")
-    pos = 2
-    while pos + 4 <= end:
-        if mv[pos] != 0xFF:
-            raise Rejected("corrupt_image", f"JPEG marker expected at byte {pos}")
-        marker = mv[pos + 1]
-        if marker == 0xFF:  # fill byte
-            pos += 1
-            continue
-        if marker in _STANDALONE:
-            pos += 2
-            continue
-        length = (mv[pos + 2] << 8) | mv[pos + 3]
-        if length < 2 or pos + 2 + length > end:
-            raise Rejected("corrupt_image", f"JPEG segment 0x{marker:02x} length {length} runs past the end")
-        if marker in _SOF:
-            if length < 7:
-                raise Rejected("corrupt_image", "JPEG SOF segment too short")
-            height = (mv[pos + 5] << 8) | mv[pos + 6]
-            width = (mv[pos + 7] << 8) | mv[pos + 8]
-            if width == 0 or height == 0:
-                raise Rejected("corrupt_image", f"JPEG size {width}x{height}")
-            return width, height
-        if marker == 0xDA:  # start of scan before any SOF
-            break
-        pos += 2 + length
-    raise Rejected("corrupt_image", "JPEG has no SOF segment")
+    """(width, height) of a JPEG; ``Rejected('corrupt_image')`` if its structure is broken or truncated."""
+    try:
+        return image_header.jpeg_dimensions(buf)
+    except image_header.HeaderError as exc:
+        raise Rejected("corrupt_image", str(exc)) from None
 
 
 def png_dimensions(buf) -> tuple[int, int]:
-    """(width, height) from IHDR; ``Rejected('corrupt_image')`` without signature, IHDR or the final IEND."""
-    b = bytes(buf[:24])
-    if len(b) < 24 or b[:8] != _PNG_SIGNATURE or b[12:16] != b"IHDR":
-        raise Rejected("corrupt_image", "PNG signature / IHDR missing")
-    if bytes(buf[-12:]) != _PNG_IEND:
-        raise Rejected("corrupt_image", "PNG has no IEND chunk (truncated?)")
-    width, height = struct.unpack(">II", b[16:24])
-    if width == 0 or height == 0:
-        raise Rejected("corrupt_image", f"PNG size {width}x{height}")
-    return width, height
+    """(width, height) of a PNG; ``Rejected('corrupt_image')`` without signature, IHDR or IEND."""
+    try:
+        return image_header.png_dimensions(buf)
+    except image_header.HeaderError as exc:
+        raise Rejected("corrupt_image", str(exc)) from None
 
 
 def _check_pixels(width: int, height: int, limits: Limits) -> None:
