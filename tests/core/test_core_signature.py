@@ -7,9 +7,11 @@ from semslam_core.patch_signature import (
     SignatureConfig,
     coarseness,
     contrast,
+    decimal_shift,
     direction_histograms,
     directionality,
     patch_signatures,
+    tamura_raw,
 )
 
 G = PatchGrid()
@@ -88,3 +90,42 @@ def test_optional_channels():
     assert w[:, 1].min() > 0.9  # level-1 HL band: columns alternate 0 / 255
     with pytest.raises(ValueError):
         SignatureConfig(channels=("colour",))
+
+
+def test_spread_form_is_eq_4_18_as_printed():
+    """Thesis directionality: sum (phi_m - phi_p)^2 H_D(m) with linear bin distance, 0 for one orientation."""
+    s = directionality(to_grey(stripes()), G, form="spread")
+    assert np.allclose(s, 0.0)
+    h = direction_histograms(to_grey(noise()), G)
+    phi = np.arange(16) * np.pi / 16
+    expected = [np.sum((phi - phi[np.argmax(row)]) ** 2 * row) for row in h]
+    got = directionality(to_grey(noise()), G, form="spread")
+    assert np.allclose(got, expected)
+    # isotropic: spread out, and above Tamura's [0, 1] where the peak bin is near 0 or pi (linear distance)
+    assert got.min() > 0.5 and 2.0 < got.max() < (15 * np.pi / 16) ** 2
+    assert np.all(directionality(to_grey(flat()), G, form="spread") == 0.0)  # no edge pixels
+    with pytest.raises(ValueError):
+        directionality(to_grey(noise()), G, form="sharpness")
+
+
+def test_decimal_calibration_divides_by_100_and_clips():
+    half = np.tile(((np.arange(80) // 40) * 255).astype(np.uint8), (480, 8))  # contrast 127.5 > 100
+    for frame in (noise(), stripes(), flat(), half):
+        cfg = SignatureConfig(tamura_scope="patch", directionality="spread", calibration="decimal")
+        raw = tamura_raw(to_grey(frame), G, "patch", "spread")
+        sig = patch_signatures(frame, G, cfg)
+        assert np.array_equal(sig, np.clip(raw / 100.0, 0.0, 1.0))
+    assert np.allclose(patch_signatures(half, G, SignatureConfig(calibration="decimal"))[:, 1], 1.0)  # clipped
+    assert patch_signatures(flat(), G, SignatureConfig(calibration="decimal"))[0].tolist() == [0.02, 0.0, 0.0]
+    # the thesis' Fig. 5.3 category means land where the thesis' ART saw them
+    assert np.allclose(decimal_shift(np.array([[25.3993, 39.2325, 0.8743]])), [[0.253993, 0.392325, 0.008743]])
+
+
+def test_signature_config_fields_are_checked_and_round_trip():
+    cfg = SignatureConfig(("tamura", "hsv"), tamura_scope="patch", directionality="spread", calibration="decimal")
+    assert SignatureConfig.from_dict(cfg.to_dict()) == cfg
+    assert SignatureConfig().to_dict() == {"channels": ["tamura"], "tamura_scope": "frame",
+                                           "directionality": "tamura", "calibration": "ranges"}
+    for bad in ({"tamura_scope": "image"}, {"directionality": "sharp"}, {"calibration": "minmax"}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            SignatureConfig(**bad)
