@@ -23,6 +23,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from .models import (
     API_VERSION,
+    MAX_ID,
     ApiInfo,
     ErrorBody,
     GraphQuery,
@@ -39,7 +40,7 @@ from .models import (
     PlaceList,
     PlacesQuery,
 )
-from .query import ApiError, MapQueries, PayloadTooLarge, validation_message
+from .query import ApiError, MapQueries, PayloadTooLarge, accepted_parameters, validation_message
 
 log = logging.getLogger(__name__)
 
@@ -61,8 +62,8 @@ def _token(request: Request,
 
 
 Token = Annotated[str | None, Depends(_token)]
-PlaceId = Annotated[int, PathParam(ge=1, description="place id")]
-LinkId = Annotated[int, PathParam(ge=1, description="operator link (edge) id")]
+PlaceId = Annotated[int, PathParam(ge=1, le=MAX_ID, description="place id")]
+LinkId = Annotated[int, PathParam(ge=1, le=MAX_ID, description="operator link (edge) id")]
 
 
 def _j(model: BaseModel, status: int = 200, exclude_none: bool = False) -> Response:
@@ -80,6 +81,16 @@ _HTTP_CODES = {404: "not_found", 405: "method_not_allowed", 400: "bad_request", 
                403: "forbidden", 413: "payload_too_large", 415: "unsupported_media_type"}
 
 
+def _query_model(request: Request) -> type[BaseModel] | None:
+    """The ``*Query`` model of the route that was asked, if it takes one."""
+    dependant = getattr(request.scope.get("route"), "dependant", None)
+    for f in getattr(dependant, "query_params", ()):
+        ann = getattr(f.field_info, "annotation", None)
+        if isinstance(ann, type) and issubclass(ann, BaseModel):
+            return ann
+    return None
+
+
 def create_app(queries: MapQueries, settings: Any = None) -> FastAPI:
     """The FastAPI application serving ``queries`` (``settings`` is accepted for symmetry with ``HttpServer``;
     limits and the token are the query layer's)."""
@@ -94,9 +105,13 @@ def create_app(queries: MapQueries, settings: Any = None) -> FastAPI:
         return JSONResponse(exc.body().model_dump(), status_code=exc.status)
 
     @app.exception_handler(RequestValidationError)
-    async def _validation(_request: Request, exc: RequestValidationError) -> JSONResponse:
+    async def _validation(request: Request, exc: RequestValidationError) -> JSONResponse:
         queries.count("bad_request")
-        return _error(400, "bad_request", validation_message(exc))
+        message = validation_message(exc)
+        model = _query_model(request)
+        if model is not None and all(e.get("loc", ("",))[0] == "query" for e in exc.errors()):
+            message += accepted_parameters(model)  # the same message as over Zenoh (api.query.parse_params)
+        return _error(400, "bad_request", message)
 
     @app.exception_handler(StarletteHTTPException)
     async def _http(_request: Request, exc: StarletteHTTPException) -> JSONResponse:
@@ -194,9 +209,14 @@ def create_app(queries: MapQueries, settings: Any = None) -> FastAPI:
     def set_note(place_id: PlaceId, update: NoteUpdate, tok: Token) -> Response:
         return _j(queries.set_note(place_id, update, tok))
 
-    @app.post(f"{PREFIX}/links", response_model=Link, status_code=201, responses=_ERRORS, tags=["operator"])
+    @app.post(f"{PREFIX}/links", response_model=Link, status_code=201, responses={
+        **_ERRORS, 200: {"model": Link, "description": "the link existed already (idempotent re-post)"}},
+        tags=["operator"])
     def add_link(link: LinkCreate, tok: Token) -> Response:
-        return _j(queries.add_link(link, tok), status=201)
+        """Create an operator link (201). Re-posting an existing link is idempotent: 200 with the link unchanged,
+        unless the body gives a different note."""
+        result = queries.add_link(link, tok)
+        return _j(result, status=201 if result.created else 200)
 
     @app.delete(f"{PREFIX}/links/{{link_id}}", response_model=Link, responses=_ERRORS, tags=["operator"])
     def remove_link(link_id: LinkId, tok: Token) -> Response:

@@ -7,18 +7,41 @@ unknown fields, so a misspelt parameter is an error instead of being silently ig
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 API_VERSION = "v1"
 
 EdgeKind = Literal["traversal", "revisit", "operator"]
 EDGE_KINDS: tuple[str, ...] = ("traversal", "revisit", "operator")
 
+# ----------------------------------------------------------------------------------------------- input ranges
+#: Largest id / offset accepted (2^53): exact as a JSON number in every client (JavaScript doubles) and inside the
+#: databases' 64-bit integer columns, so an out-of-range value is a 400 naming the parameter, never an overflow.
+MAX_ID = 2**53
+#: Longest robot id / label / kinds filter in a query (robot ids are at most 64 characters, labels 200).
+MAX_FILTER_CHARS = 200
+
+Id = Annotated[int, Field(ge=1, le=MAX_ID)]
+Offset = Annotated[int, Field(ge=0, le=MAX_ID)]
+#: unix time in seconds: finite only (NaN / inf are refused)
+UnixTime = Annotated[float, Field(allow_inf_nan=False)]
+Filter = Annotated[str, Field(max_length=MAX_FILTER_CHARS)]
+
 
 class _In(BaseModel):
+    """Every input model: unknown fields refused, strings stripped, no NUL characters (PostgreSQL text cannot
+    hold them), numbers in the ranges above."""
+
     model_config = ConfigDict(extra="forbid", str_strip_whitespace=True)
+
+    @field_validator("*", mode="after")
+    @classmethod
+    def _no_nul(cls, value: Any) -> Any:
+        if isinstance(value, str) and "\x00" in value:
+            raise ValueError("must not contain NUL characters")
+        return value
 
 
 class _Out(BaseModel):
@@ -163,9 +186,12 @@ class NoteUpdate(_In):
 
 
 class LinkCreate(_In):
-    source: int = Field(ge=1)
-    target: int = Field(ge=1)
-    note: str | None = Field(None, max_length=4000)
+    """An operator link. Posting a link that exists already is idempotent: the link is returned unchanged (HTTP
+    200 instead of 201, ``created: false``) unless the body gives a different ``note`` ("" clears it)."""
+
+    source: Id
+    target: Id
+    note: str | None = Field(None, max_length=4000, description="omitted or null on a re-post: keep the note")
 
     @model_validator(mode="after")
     def _distinct(self) -> LinkCreate:
@@ -182,6 +208,8 @@ class Link(_Out):
     kind: EdgeKind
     note: str | None = None
     removed: bool = False
+    created: bool | None = Field(None, description="links/add only: true when this request created (or restored) "
+                                 "the link, false when it existed already")
 
 
 class ApiInfo(_Out):
@@ -199,33 +227,33 @@ class ApiInfo(_Out):
 
 # ----------------------------------------------------------------------------------------------- parameters
 class PlacesQuery(_In):
-    robot: str | None = Field(None, description="only places this robot has been in")
-    label: str | None = Field(None, description="only places with exactly this label")
-    since: float | None = Field(None, description="seen at or after this unix time (s)")
-    until: float | None = Field(None, description="seen at or before this unix time (s)")
+    robot: Filter | None = Field(None, description="only places this robot has been in")
+    label: Filter | None = Field(None, description="only places with exactly this label")
+    since: UnixTime | None = Field(None, description="seen at or after this unix time (s)")
+    until: UnixTime | None = Field(None, description="seen at or before this unix time (s)")
     limit: int = Field(100, ge=1, le=10000)
-    offset: int = Field(0, ge=0)
+    offset: Offset = 0
     newest_first: bool = Field(False, description="order by last_seen, newest first (default: by id)")
 
 
 class GraphQuery(_In):
-    robot: str | None = Field(None, description="only places this robot has been in")
-    since: float | None = None
-    until: float | None = None
-    around: int | None = Field(None, description="only places within `hops` edges of this place")
+    robot: Filter | None = Field(None, description="only places this robot has been in")
+    since: UnixTime | None = None
+    until: UnixTime | None = None
+    around: Id | None = Field(None, description="only places within `hops` edges of this place")
     hops: int = Field(2, ge=0, le=100, description="radius for `around`")
-    kinds: str | None = Field(None, description="comma-separated edge kinds to keep (default: all)")
+    kinds: Filter | None = Field(None, description="comma-separated edge kinds to keep (default: all)")
     layout: bool = Field(False, description="add x/y in [0, 1] to each node (networkx layout, server side)")
 
 
 class PathQuery(_In):
-    source: int
-    target: int
-    kinds: str | None = Field(None, description="comma-separated edge kinds to walk (default: traversal,revisit)")
+    source: Id
+    target: Id
+    kinds: Filter | None = Field(None, description="comma-separated edge kinds to walk (default: traversal,revisit)")
 
 
 class LookupQuery(_In):
-    frame_id: int | None = Field(None, description="a stored frame to look up instead of an image body")
+    frame_id: Id | None = Field(None, description="a stored frame to look up instead of an image body")
     k: int = Field(5, ge=1, le=100, description="how many candidate places")
 
 

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import logging
 import secrets
-import struct
 import threading
 import time
 from collections.abc import Mapping
@@ -18,18 +17,21 @@ from typing import Any, TypeVar
 import cv2
 import networkx as nx
 import numpy as np
-from pydantic import BaseModel, ValidationError
+from pydantic import BaseModel, TypeAdapter, ValidationError
 
 from storage import NotFoundError as StoreNotFound
 from storage import StorageError
 
+from .image_header import HeaderError, dimensions, sniff
 from .layout import layout
 from .models import (
     EDGE_KINDS,
+    MAX_ID,
     ApiInfo,
     ErrorBody,
     FrameRef,
     GraphQuery,
+    Id,
     LabelUpdate,
     Link,
     LinkCreate,
@@ -104,6 +106,24 @@ class Unavailable(ApiError):  # noqa: N818 - HTTP status names
     status, code = 503, "unavailable"
 
 
+class Busy(Unavailable):
+    """Too many queries waiting: answered at once, before any work (HTTP: 503 with ``Retry-After``)."""
+
+    code = "busy"
+
+    def __init__(self, message: str, retry_after_s: float = 1.0) -> None:
+        super().__init__(message)
+        self.retry_after_s = retry_after_s
+
+
+_ECHO_CHARS = 60  # an error message quotes at most this much of the offending input
+
+
+def _echo(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= _ECHO_CHARS else f"{len(str(value))} characters: {text[:_ECHO_CHARS]}..."
+
+
 def validation_message(exc: ValidationError, default_where: str = "query") -> str:
     """One line per problem, naming the parameter: ``limit: Input should be ... (got 'abc')``."""
     parts = []
@@ -122,7 +142,7 @@ def validation_message(exc: ValidationError, default_where: str = "query") -> st
         if err.get("type") == "value_error":  # a model validator's own message
             msg = msg.removeprefix("Value error, ")
         elif "input" in err and err.get("type") != "missing" and not isinstance(err["input"], dict):
-            msg += f" (got {err['input']!r})"
+            msg += f" (got {_echo(err['input'])})"
         parts.append(f"{name}: {msg}" if loc else msg)
     return "; ".join(parts)
 
@@ -132,8 +152,12 @@ def parse_params(model: type[M], params: Mapping[str, Any], what: str = "") -> M
     try:
         return model.model_validate(dict(params))
     except ValidationError as exc:
-        accepted = ", ".join(model.model_fields)
-        raise BadRequest(f"{what}{validation_message(exc)} (accepted parameters: {accepted})") from None
+        raise BadRequest(f"{what}{validation_message(exc)}{accepted_parameters(model)}") from None
+
+
+def accepted_parameters(model: type[BaseModel]) -> str:
+    """The tail of a parameter error (both transports): `` (accepted parameters: a, b, c)``."""
+    return f" (accepted parameters: {', '.join(model.model_fields)})"
 
 
 def parse_body(model: type[M], body: bytes | str | None) -> M:
@@ -150,6 +174,20 @@ def _example(model: type[BaseModel]) -> str:
     return "{" + ", ".join(f'"{k}": ...' for k in model.model_fields) + "}"
 
 
+_ID = TypeAdapter(Id)
+
+
+def check_id(value: Any, name: str) -> int:
+    """An id (place, frame, link) from a transport (a path chunk, an int): 1..2^53 or ``BadRequest`` naming
+    ``name``, with the same message FastAPI's path validation gives (one error model for both transports)."""
+    if isinstance(value, int) and not isinstance(value, bool) and 1 <= value <= MAX_ID:
+        return value
+    try:
+        return _ID.validate_python(value, strict=False)
+    except ValidationError as exc:
+        raise BadRequest(f"{name}: {validation_message(exc)}") from None
+
+
 def bearer_token(header: str | bytes | None) -> str | None:
     """The token of an ``Authorization: Bearer <token>`` value (also the Zenoh query attachment)."""
     if header is None:
@@ -163,30 +201,29 @@ def bearer_token(header: str | bytes | None) -> str | None:
 
 
 # ----------------------------------------------------------------------------------------------- images
-_PNG = b"\x89PNG\r\n\x1a\n"
-_JPEG = b"\xff\xd8\xff"
-
-
 def decode_image(data: bytes, *, max_bytes: int, max_pixels: int) -> np.ndarray:
-    """JPEG / PNG bytes -> BGR (or grey) uint8 image, refusing empty, oversized, non-image and corrupt input."""
+    """JPEG / PNG / WebP bytes -> BGR uint8 image. Refuses empty, oversized, non-image and corrupt input; the
+    width x height comes from the header (``api.image_header``, no pixel decoding), so a decompression bomb is a
+    413 before the codec allocates anything."""
     n = len(data)
     if n == 0:
-        raise BadRequest("the lookup image is empty: send JPEG or PNG bytes (or use frame_id)")
+        raise BadRequest("the lookup image is empty: send JPEG, PNG or WebP bytes (or use frame_id)")
     if n > max_bytes:
         raise PayloadTooLarge(f"the lookup image is {n} bytes; the limit is {max_bytes} bytes")
-    if data.startswith(_PNG):
-        if n < 24 or data[12:16] != b"IHDR":
-            raise InvalidImage("the lookup image is a corrupt PNG (no IHDR header)")
-        w, h = struct.unpack(">II", data[16:24])
-        if w * h > max_pixels:
-            raise PayloadTooLarge(f"the lookup image is {w}x{h} pixels; the limit is {max_pixels} pixels")
-    elif not data.startswith(_JPEG):
-        raise UnsupportedMediaType(f"the lookup image must be JPEG or PNG; the body starts with 0x{data[:8].hex()}")
+    kind = sniff(data)
+    if kind is None:
+        raise UnsupportedMediaType(f"the lookup image must be JPEG, PNG or WebP; the body starts with "
+                                   f"0x{bytes(data[:8]).hex()}")
+    try:
+        _, w, h = dimensions(data, kind)
+    except HeaderError as exc:
+        raise InvalidImage(f"the lookup image is not a valid {kind.upper()}: {exc}") from None
+    if w * h > max_pixels:
+        raise PayloadTooLarge(f"the lookup image is {w}x{h} pixels; the limit is {max_pixels} pixels")
     img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
     if img is None or img.size == 0:
-        kind = "PNG" if data.startswith(_PNG) else "JPEG"
-        raise InvalidImage(f"the lookup image could not be decoded (corrupt or truncated {kind})")
-    if img.shape[0] * img.shape[1] > max_pixels:
+        raise InvalidImage(f"the lookup image could not be decoded (corrupt or truncated {kind.upper()})")
+    if img.shape[0] * img.shape[1] > max_pixels:  # a header the parser and the codec read differently
         raise PayloadTooLarge(f"the lookup image is {img.shape[1]}x{img.shape[0]} pixels; "
                               f"the limit is {max_pixels} pixels")
     return img
@@ -266,9 +303,10 @@ class MapQueries:
                 g.refresh()
         return g
 
-    def _place(self, place_id: int):
+    def _place(self, place_id: int, name: str = "place_id"):
+        place_id = check_id(place_id, name)
         try:
-            return self.store.get_place(int(place_id))
+            return self.store.get_place(place_id)
         except StoreNotFound:
             raise NotFound(f"no place {place_id}") from None
 
@@ -308,7 +346,7 @@ class MapQueries:
             edges = []
         neighbours = sorted(
             (Neighbour(place_id=e["dst"] if e["src"] == p.id else e["src"], edge_id=e["id"], kind=e["kind"],
-                       score=e["score"], count=e["count"], note=e["note"]) for e in edges),
+                       score=e["score"], count=e["count"], note=e["note"] or None) for e in edges),
             key=lambda n: (n.place_id, n.edge_id))
         frames = self.store.frames_of_place(p.id, newest_first=True)
         recent = [FrameRef(id=f.id, robot_id=f.robot_id, seq=f.seq, stamp=f.stamp, kind=f.kind,
@@ -377,8 +415,8 @@ class MapQueries:
     def path(self, q: PathQuery) -> PathResult:
         """Fewest-edges path (networkx BFS over the place graph) over traversal and revisit edges by default."""
         kinds = _kinds(q.kinds, DEFAULT_PATH_KINDS)
-        for pid in (q.source, q.target):
-            self._place(pid)
+        self._place(q.source, "source")
+        self._place(q.target, "target")
         g = self._graph()
         try:
             nodes = g.shortest_path(q.source, q.target, kinds=kinds)
@@ -473,7 +511,7 @@ class MapQueries:
         if has_image and q.frame_id is not None:
             raise BadRequest("give either an image body or frame_id, not both")
         if not has_image and q.frame_id is None:
-            raise BadRequest("a lookup needs an image body (JPEG or PNG) or a frame_id parameter")
+            raise BadRequest("a lookup needs an image body (JPEG, PNG or WebP) or a frame_id parameter")
         if has_image:
             img = decode_image(image, max_bytes=self.max_image_bytes, max_pixels=self.max_image_pixels)
             query = {"width": int(img.shape[1]), "height": int(img.shape[0]), "bytes": len(image)}
@@ -524,19 +562,37 @@ class MapQueries:
         return self.place(place_id)
 
     def add_link(self, link: LinkCreate, token: str | None) -> Link:
-        """An operator link between two places (edge kind ``operator``)."""
+        """An operator link between two places (edge kind ``operator``). Idempotent: posting a link that exists
+        returns it unchanged (``created`` false) unless the body gives a different ``note`` ("" clears it);
+        posting a removed one restores it with the body's note (``created`` true)."""
         self.authorize(token)
-        for pid in (link.source, link.target):
-            self._place(pid)
+        self._place(link.source, "source")
+        self._place(link.target, "target")
+        existing = self._operator_link(link.source, link.target)
+        note_given = "note" in link.model_fields_set and link.note is not None
+        if existing is not None and not existing.removed:
+            if not note_given or (link.note or None) == (existing.note or None):
+                return self._link(existing.id, created=False)
+            note: str | None = link.note  # "" clears (stored as "", read back as None)
+        else:
+            note = link.note if note_given else ("" if existing is not None else None)
         try:
-            eid = self.store.add_operator_edge(link.source, link.target, note=link.note)
+            eid = self.store.add_operator_edge(link.source, link.target, note=note)
         except StorageError as exc:
             raise BadRequest(str(exc)) from None
-        return self._link(eid)
+        return self._link(eid, created=existing is None or existing.removed)
+
+    def _operator_link(self, a: int, b: int):
+        """The operator edge between places a and b (either direction), removed ones included, or None."""
+        for e in self.store.list_edges(place_id=a, kind="operator", include_removed=True):
+            if {e.src, e.dst} == {a, b}:
+                return e
+        return None
 
     def remove_link(self, link_id: int, token: str | None) -> Link:
         """Remove an operator link (traversal and revisit edges are the robot's record and stay)."""
         self.authorize(token)
+        link_id = check_id(link_id, "link_id")
         e = self._edge(link_id)
         if e.kind != "operator":
             raise BadRequest(f"edge {link_id} is a {e.kind} edge; only operator links can be removed")
@@ -551,6 +607,7 @@ class MapQueries:
         except StoreNotFound:
             raise NotFound(f"no link {edge_id}") from None
 
-    def _link(self, edge_id: int) -> Link:
+    def _link(self, edge_id: int, created: bool | None = None) -> Link:
         e = self._edge(edge_id)
-        return Link(id=e.id, source=e.src, target=e.dst, kind=e.kind, note=e.note, removed=e.removed)
+        return Link(id=e.id, source=e.src, target=e.dst, kind=e.kind, note=e.note or None, removed=e.removed,
+                    created=created)

@@ -37,7 +37,7 @@ import zenoh
 from pydantic import BaseModel
 
 from .models import GraphQuery, LabelUpdate, LinkCreate, LookupQuery, NoteUpdate, PathQuery, PlacesQuery
-from .query import ApiError, BadRequest, MapQueries, NotFound, bearer_token, parse_body, parse_params
+from .query import ApiError, BadRequest, MapQueries, NotFound, bearer_token, check_id, parse_body, parse_params
 
 log = logging.getLogger(__name__)
 
@@ -49,7 +49,7 @@ JSON = zenoh.Encoding.APPLICATION_JSON
 PNG = zenoh.Encoding.IMAGE_PNG
 XML = zenoh.Encoding.APPLICATION_XML
 
-_ID = r"(?P<id>\d+)"
+_ID = r"(?P<id>[^/]+)"  # validated by api.query.check_id: the same 400 as the HTTP path parameter
 
 # (pattern after "semslam/v1/", handler name, reply kind)
 ROUTES: list[tuple[re.Pattern[str], str]] = [
@@ -67,6 +67,7 @@ ROUTES: list[tuple[re.Pattern[str], str]] = [
     (re.compile(r"map/path"), "path"),
     (re.compile(r"loop/lookup"), "lookup"),
 ]
+MUTATIONS = frozenset({"label", "note", "link_add", "link_remove"})
 KEYS_HELP = ("map/info, map/places, map/places/<id>[/thumbnail|/reconstruction|/label|/note], map/links/add, "
              "map/links/<id>/remove, map/graph[/graphml], map/path, loop/lookup")
 
@@ -211,8 +212,13 @@ class ZenohQueryServer:
             if "&" in v or "&" in k:
                 raise BadRequest(f"malformed selector parameters {k}={v!r}: separate parameters with ';', not '&'")
         handler: Callable[..., Reply] = getattr(self, f"_h_{name}")
-        pid = int(m.group("id")) if "id" in m.groupdict() else None
-        return handler(pid=pid, params=params, payload=payload, token=bearer_token(attachment))
+        token = bearer_token(attachment)
+        if name in MUTATIONS:  # the token first, as over HTTP: a refused client learns nothing about its input
+            self.queries.authorize(token)
+        pid = None
+        if "id" in m.groupdict():
+            pid = check_id(m.group("id"), "link_id" if name.startswith("link") else "place_id")
+        return handler(pid=pid, params=params, payload=payload, token=token)
 
     # ------------------------------------------------------------------ handlers
     def _no_params(self, params: dict[str, str]) -> None:

@@ -21,6 +21,12 @@ from .conftest import TOKEN, Settings
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 
 
+PLACES = " (accepted parameters: robot, label, since, until, limit, offset, newest_first)"
+GRAPH = " (accepted parameters: robot, since, until, around, hops, kinds, layout)"
+PATH = " (accepted parameters: source, target, kinds)"
+LOOKUP = " (accepted parameters: frame_id, k)"
+
+
 def err(status: int, error: str, message: str) -> dict:
     return {"api_version": "v1", "status": status, "error": error, "message": message}
 
@@ -70,11 +76,15 @@ def test_places_list_and_filters(client, gen):
 
 
 @pytest.mark.parametrize(("params", "message"), [
-    ({"limit": "abc"}, "limit: Input should be a valid integer, unable to parse string as an integer (got 'abc')"),
-    ({"limit": "0"}, "limit: Input should be greater than or equal to 1 (got '0')"),
-    ({"limt": "3"}, "unknown parameter 'limt'"),
+    ({"limit": "abc"}, "limit: Input should be a valid integer, unable to parse string as an integer (got 'abc')"
+     + PLACES),
+    ({"limit": "0"}, "limit: Input should be greater than or equal to 1 (got '0')" + PLACES),
+    ({"limt": "3"}, "unknown parameter 'limt'" + PLACES),
     ({"since": "yesterday"}, "since: Input should be a valid number, unable to parse string as a number "
-                             "(got 'yesterday')"),
+                             "(got 'yesterday')" + PLACES),
+    ({"since": "nan"}, "since: Input should be a finite number (got 'nan')" + PLACES),
+    ({"offset": str(2**63)}, "offset: Input should be less than or equal to 9007199254740992 "
+                             "(got '9223372036854775808')" + PLACES),
     ({"since": "10", "until": "5"}, "since (10.0) is after until (5.0)"),
 ])
 def test_places_bad_parameters(client, params, message):
@@ -172,9 +182,11 @@ def test_graph_subgraphs(client, gen):
     ({"around": 4242}, 404, "not_found", "no place 4242"),
     ({"kinds": "teleport"}, 400, "bad_request", "kinds: unknown edge kind(s) teleport (known: traversal, revisit, "
                                                 "operator)"),
-    ({"hops": "-1"}, 400, "bad_request", "hops: Input should be greater than or equal to 0 (got '-1')"),
+    ({"hops": "-1"}, 400, "bad_request", "hops: Input should be greater than or equal to 0 (got '-1')" + GRAPH),
     ({"layout": "maybe"}, 400, "bad_request", "layout: Input should be a valid boolean, unable to interpret input "
-                                              "(got 'maybe')"),
+                                              "(got 'maybe')" + GRAPH),
+    ({"around": "0"}, 400, "bad_request", "around: Input should be greater than or equal to 1 (got '0')" + GRAPH),
+    ({"until": "-inf"}, 400, "bad_request", "until: Input should be a finite number (got '-inf')" + GRAPH),
 ])
 def test_graph_bad_input(client, params, status, error, message):
     r = client.get("/api/v1/graph", params=params)
@@ -217,9 +229,11 @@ def test_path(client, gen):
 
 
 @pytest.mark.parametrize(("params", "status", "error", "message"), [
-    ({"source": 1}, 400, "bad_request", "target: Field required"),
+    ({"source": 1}, 400, "bad_request", "target: Field required" + PATH),
     ({"source": "x", "target": 2}, 400, "bad_request", "source: Input should be a valid integer, unable to parse "
-                                                       "string as an integer (got 'x')"),
+                                                       "string as an integer (got 'x')" + PATH),
+    ({"source": 1, "target": 2**63}, 400, "bad_request", "target: Input should be less than or equal to "
+                                                         "9007199254740992 (got '9223372036854775808')" + PATH),
     ({"source": 1, "target": 5000}, 404, "not_found", "no place 5000"),
 ])
 def test_path_bad_input(client, params, status, error, message):
@@ -236,14 +250,14 @@ def test_lookup_refuses_bad_images(client, gen):
     small = cv2.resize(gen.images[0], (320, 240))
     jpeg = _jpeg(small)
     cases = [
-        (b"", 400, "bad_request", "a lookup needs an image body (JPEG or PNG) or a frame_id parameter"),
+        (b"", 400, "bad_request", "a lookup needs an image body (JPEG, PNG or WebP) or a frame_id parameter"),
         (b"\x00" * 300_000, 413, "payload_too_large", "the lookup image is 300000 bytes; the limit is 200000 bytes"),
         (b"GIF89a" + b"\x00" * 100, 415, "unsupported_media_type",
-         "the lookup image must be JPEG or PNG; the body starts with 0x4749463839610000"),
+         "the lookup image must be JPEG, PNG or WebP; the body starts with 0x4749463839610000"),
         (b"\xff\xd8\xff\xe0" + b"\x13" * 500, 400, "invalid_image",
-         "the lookup image could not be decoded (corrupt or truncated JPEG)"),
+         "the lookup image is not a valid JPEG: JPEG has no EOI marker (truncated?)"),
         (b"\x89PNG\r\n\x1a\n" + b"\x00" * 50, 400, "invalid_image",
-         "the lookup image is a corrupt PNG (no IHDR header)"),
+         "the lookup image is not a valid PNG: PNG signature / IHDR missing"),
     ]
     for body, status, error, message in cases:
         r = client.post("/api/v1/lookup", content=body, headers={"Content-Type": "image/jpeg"})
@@ -257,7 +271,7 @@ def test_lookup_refuses_bad_images(client, gen):
     r = client.post("/api/v1/lookup", content=jpeg, params={"frame_id": gen.frames[0]})
     assert r.json() == err(400, "bad_request", "give either an image body or frame_id, not both")
     r = client.post("/api/v1/lookup", content=jpeg, params={"k": 0})
-    assert r.json() == err(400, "bad_request", "k: Input should be greater than or equal to 1 (got '0')")
+    assert r.json() == err(400, "bad_request", "k: Input should be greater than or equal to 1 (got '0')" + LOOKUP)
     # a valid image without a mapper (HTTP-only process): 503 saying why
     r = client.post("/api/v1/lookup", content=jpeg)
     assert r.status_code == 503
@@ -330,7 +344,8 @@ def test_label_and_note(rw_client, rw_store, gen):
 
 @pytest.mark.parametrize(("body", "message"), [
     ({"lbl": "x"}, "label: Field required; unknown field 'lbl'"),
-    ({"label": "x" * 201}, "label: String should have at most 200 characters (got '" + "x" * 201 + "')"),
+    ({"label": "x" * 201}, "label: String should have at most 200 characters (got 201 characters: '" + "x" * 59
+     + "...)"),
     ({"label": 5}, "label: Input should be a valid string (got 5)"),
 ])
 def test_label_bad_body(rw_client, gen, body, message):
@@ -352,7 +367,19 @@ def test_operator_links(rw_client, rw_store, gen):
     assert r.status_code == 201
     link = r.json()
     assert link == {"api_version": "v1", "id": link["id"], "source": a, "target": b, "kind": "operator",
-                    "note": "same room", "removed": False}
+                    "note": "same room", "removed": False, "created": True}
+    # idempotent: the same link again (either direction) is 200 and unchanged unless the body says otherwise
+    again = rw_client.post("/api/v1/links", json={"source": b, "target": a}, headers=AUTH)
+    assert again.status_code == 200 and again.json() == {**link, "created": False}
+    rev = rw_store.current_rev()
+    assert rw_client.post("/api/v1/links", json={"source": a, "target": b, "note": "same room"},
+                          headers=AUTH).json() == {**link, "created": False}
+    assert rw_store.current_rev() == rev  # nothing written
+    renamed = rw_client.post("/api/v1/links", json={"source": a, "target": b, "note": "one room"}, headers=AUTH)
+    assert renamed.status_code == 200 and renamed.json() == {**link, "note": "one room", "created": False}
+    cleared = rw_client.post("/api/v1/links", json={"source": a, "target": b, "note": ""}, headers=AUTH)
+    assert cleared.status_code == 200 and cleared.json()["note"] is None
+    assert len(rw_store.list_edges(kind="operator")) == 2  # the template's one + this one
     path = rw_client.get("/api/v1/path", params={"source": a, "target": b, "kinds": "operator"}).json()
     assert path["places"] == [a, b]
     r = rw_client.delete(f"/api/v1/links/{link['id']}", headers=AUTH)
@@ -362,6 +389,10 @@ def test_operator_links(rw_client, rw_store, gen):
     r = rw_client.delete(f"/api/v1/links/{link['id']}", headers=AUTH)
     assert r.status_code == 404
     assert r.json() == err(404, "not_found", f"operator link {link['id']} was already removed")
+    # a removed link posted again is restored (201) with the body's note
+    back = rw_client.post("/api/v1/links", json={"source": a, "target": b}, headers=AUTH)
+    assert back.status_code == 201 and back.json() == {**link, "note": None, "created": True}
+    assert rw_client.delete(f"/api/v1/links/{link['id']}", headers=AUTH).status_code == 200
     # the robot's own edges are not operator links
     t = gen.edges["traversal"][0]
     r = rw_client.delete(f"/api/v1/links/{t}", headers=AUTH)

@@ -110,6 +110,16 @@ def test_same_answers_as_http(z, ro_queries, gen):
     sel = f"semslam/v1/map/path?source={gen.places[0]};target={gen.places[-2]}"
     assert z.ok(sel) == c.get("/api/v1/path", params={"source": gen.places[0], "target": gen.places[-2]}).json()
     assert z.err("semslam/v1/map/places/4040") == c.get("/api/v1/places/4040").json()
+    # one error model: out-of-range and malformed ids are the same 400 on both transports
+    for bad in ("0", "-1", str(2**63), "9" * 30, "abc", "1.5"):
+        assert z.err(f"semslam/v1/map/places/{bad}") == c.get(f"/api/v1/places/{bad}").json(), bad
+        assert z.err(f"semslam/v1/map/links/{bad}/remove") == c.delete(f"/api/v1/links/{bad}").json()
+    for params in ({"source": 2**63, "target": 1}, {"source": 1, "target": 0}):
+        sel = "semslam/v1/map/path?" + ";".join(f"{k}={v}" for k, v in params.items())
+        assert z.err(sel) == c.get("/api/v1/path", params=params).json()
+    for params in ({"since": "nan"}, {"until": "inf"}, {"offset": str(2**63)}, {"offset": "-1"}):
+        sel = "semslam/v1/map/places?" + ";".join(f"{k}={v}" for k, v in params.items())
+        assert z.err(sel) == c.get("/api/v1/places", params=params).json()
 
 
 @pytest.mark.parametrize(("selector", "error"), [
@@ -131,7 +141,10 @@ def test_same_answers_as_http(z, ro_queries, gen):
                              "map/places, map/places/<id>[/thumbnail|/reconstruction|/label|/note], map/links/add, "
                              "map/links/<id>/remove, map/graph[/graphml], map/path, loop/lookup)")),
     ("semslam/v1/map/places/abc",
-     err(404, "not_found", "unknown key 'semslam/v1/map/places/abc'; the map API serves semslam/v1/{map/info, "
+     err(400, "bad_request", "place_id: Input should be a valid integer, unable to parse string as an integer "
+                             "(got 'abc')")),
+    ("semslam/v1/map/places/1/photo",
+     err(404, "not_found", "unknown key 'semslam/v1/map/places/1/photo'; the map API serves semslam/v1/{map/info, "
                            "map/places, map/places/<id>[/thumbnail|/reconstruction|/label|/note], map/links/add, "
                            "map/links/<id>/remove, map/graph[/graphml], map/path, loop/lookup}")),
     ("semslam/v1/map/path?source=1",
@@ -179,13 +192,13 @@ def test_path(z, gen):
 def test_lookup_input_errors(z, gen):
     jpeg = cv2.imencode(".jpg", cv2.resize(gen.images[0], (320, 240)))[1].tobytes()
     assert z.err("semslam/v1/loop/lookup") == err(
-        400, "bad_request", "a lookup needs an image body (JPEG or PNG) or a frame_id parameter")
+        400, "bad_request", "a lookup needs an image body (JPEG, PNG or WebP) or a frame_id parameter")
     assert z.err("semslam/v1/loop/lookup", payload=b"\x00" * 250_000) == err(
         413, "payload_too_large", "the lookup image is 250000 bytes; the limit is 200000 bytes")
     assert z.err("semslam/v1/loop/lookup", payload=b"\xff\xd8\xff\xe0garbage-garbage") == err(
-        400, "invalid_image", "the lookup image could not be decoded (corrupt or truncated JPEG)")
+        400, "invalid_image", "the lookup image is not a valid JPEG: JPEG has no EOI marker (truncated?)")
     assert z.err("semslam/v1/loop/lookup", payload=b"BM6\x00\x00\x00") == err(
-        415, "unsupported_media_type", "the lookup image must be JPEG or PNG; the body starts with 0x424d36000000")
+        415, "unsupported_media_type", "the lookup image must be JPEG, PNG or WebP; the body starts with 0x424d36000000")
     assert z.err("semslam/v1/loop/lookup?k=many", payload=jpeg)["message"].startswith(
         "k: Input should be a valid integer")
     assert z.err("semslam/v1/loop/lookup?frame_id=123456") == err(404, "not_found", "no frame 123456")
