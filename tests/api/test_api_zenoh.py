@@ -198,7 +198,8 @@ def test_lookup_input_errors(z, gen):
     assert z.err("semslam/v1/loop/lookup", payload=b"\xff\xd8\xff\xe0garbage-garbage") == err(
         400, "invalid_image", "the lookup image is not a valid JPEG: JPEG has no EOI marker (truncated?)")
     assert z.err("semslam/v1/loop/lookup", payload=b"BM6\x00\x00\x00") == err(
-        415, "unsupported_media_type", "the lookup image must be JPEG, PNG or WebP; the body starts with 0x424d36000000")
+        415, "unsupported_media_type",
+        "the lookup image must be JPEG, PNG or WebP; the body starts with 0x424d36000000")
     assert z.err("semslam/v1/loop/lookup?k=many", payload=jpeg)["message"].startswith(
         "k: Input should be a valid integer")
     assert z.err("semslam/v1/loop/lookup?frame_id=123456") == err(404, "not_found", "no frame 123456")
