@@ -18,7 +18,7 @@ import logging
 import sys
 
 #: Subcommands in the order ``semslam --help`` lists them.
-COMMANDS = ("serve", "replay", "run_sequence", "evaluate", "simulate", "export", "demo")
+COMMANDS = ("serve", "replay", "run_sequence", "evaluate", "simulate", "export", "migrate", "demo")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -44,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
             return 2
     fmt = args.format or ("json" if args.output.endswith(".json") else "graphml")
     try:
-        store = open_map_store(url, create=False)
+        store = open_map_store(url, read_only=True)
     except StorageError as exc:
         print(f"semslam export: {exc}", file=sys.stderr)
         return 2

@@ -17,7 +17,8 @@ from .records import (
     StorageError,
 )
 from .schema import EDGE_KINDS, FRAME_KINDS, SCHEMA_VERSION
-from .store import MapStore, Writer, open_map_store, open_map_store_from
+from .store import MapStore, open_map_store, open_map_store_from
+from .writer import Writer
 
 __all__ = [
     "EDGE_KINDS",

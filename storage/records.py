@@ -13,7 +13,12 @@ class StorageError(RuntimeError):
 
 
 class SchemaVersionError(StorageError):
-    """The database was made by an incompatible semslam version (or is not a semslam map at all)."""
+    """The database was made by an incompatible semslam version (or is not a semslam map at all); ``outdated``:
+    an older schema revision that a writable open upgrades (a read-only open refuses it)."""
+
+    def __init__(self, message: str, *, outdated: bool = False) -> None:
+        super().__init__(message)
+        self.outdated = outdated
 
 
 class NotFoundError(StorageError, KeyError):

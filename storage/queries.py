@@ -1,0 +1,339 @@
+"""The read side of ``MapStore``: every query, each in its own short read transaction.
+
+Reads run on the reader engine from any thread, any time, and see committed data only (so inside a write block
+they do not see that block's own writes). SQLite WAL readers never wait for the writer; PostgreSQL reads run in
+``REPEATABLE READ`` (one snapshot per call). ``MapReads`` is a mixin of ``MapStore``: it uses the store's
+``_Read`` session factory, ``_memory`` / ``_write_lock`` / ``_writer_thread`` (an in-memory map has one shared
+connection) and ``_graph`` / ``_graph_lock``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+import time
+from collections.abc import Callable, Iterator
+from typing import Any
+
+from sqlalchemy import func, inspect, select, text
+from sqlalchemy.exc import DBAPIError, OperationalError
+from sqlalchemy.orm import Session as OrmSession
+from sqlalchemy.orm import undefer
+
+from . import schema as S  # noqa: N812  (S.Place, S.Frame, ... read like the tables)
+from .convert import as_edge, as_frame, as_patch, as_place, as_robot_state
+from .engines import is_busy
+from .migrate import V1_REVISION
+from .records import (
+    EdgeRecord,
+    FrameRecord,
+    NotFoundError,
+    PatchEntry,
+    PlaceRecord,
+    RobotState,
+    SessionRecord,
+    StorageError,
+)
+from .state_codec import join_state
+
+_READ_RETRIES = 5
+
+
+class MapReads:
+    """The queries of a ``MapStore`` (see docs/contracts.md, "storage", reading)."""
+
+    @contextlib.contextmanager
+    def _reading(self) -> Iterator[OrmSession]:
+        if self._memory and self._writer_thread == threading.get_ident():
+            raise StorageError("an in-memory map cannot be read inside a write block (one shared connection)")
+        lock = self._write_lock if self._memory else contextlib.nullcontext()
+        with lock, self._Read() as s:
+            yield s
+
+    def _read(self, fn: Callable[[OrmSession], Any]) -> Any:
+        """Run ``fn`` in a read transaction; retry when SQLite reports busy past the busy timeout (WAL recovery)."""
+        for attempt in range(_READ_RETRIES):
+            try:
+                with self._reading() as s:
+                    return fn(s)
+            except (OperationalError, DBAPIError) as exc:
+                if not is_busy(exc) or attempt == _READ_RETRIES - 1:
+                    raise
+                time.sleep(0.05 * (attempt + 1))
+        raise AssertionError("unreachable")
+
+    def schema_version(self) -> int:
+        return self._read(lambda s: s.scalar(select(func.max(S.SchemaVersion.version))))
+
+    def schema_revision(self) -> str:
+        """The map's schema revision (Alembic; a map of semslam 0.1.0 not yet stamped is ``0001``)."""
+        def q(s: OrmSession) -> str:
+            conn = s.connection()
+            if not inspect(conn).has_table("alembic_version"):
+                return V1_REVISION
+            return conn.scalar(text("SELECT version_num FROM alembic_version")) or V1_REVISION
+        return self._read(q)
+
+    def current_rev(self) -> int:
+        """The change counter: every committed write transaction so far has ``rev <= current_rev()``."""
+        return self._read(lambda s: int(s.scalar(select(S.ChangeCounter.value).where(S.ChangeCounter.id == 1))))
+
+    def get_place(self, place_id: int) -> PlaceRecord:
+        def q(s: OrmSession) -> PlaceRecord:
+            p = s.get(S.Place, place_id)
+            if p is None:
+                raise NotFoundError(f"no place {place_id}")
+            robots = tuple(sorted(s.scalars(select(S.PlaceRobot.robot_id).where(S.PlaceRobot.place_id == place_id))))
+            return as_place(p, robots)
+        return self._read(q)
+
+    def list_places(self, *, robot: str | None = None, label: str | None = None, since: float | None = None,
+                    until: float | None = None, limit: int | None = None, offset: int = 0,
+                    newest_first: bool = False) -> list[PlaceRecord]:
+        """Places by id (or by last seen, newest first). ``robot``: seen by that robot; ``label``: exact operator
+        label; ``since`` / ``until``: seen at some time in [since, until] (last_seen >= since, first_seen <= until).
+        """
+        def q(s: OrmSession) -> list[PlaceRecord]:
+            stmt = place_filter(select(S.Place), robot, label, since, until)
+            stmt = stmt.order_by(S.Place.last_seen.desc(), S.Place.id.desc()) if newest_first else \
+                stmt.order_by(S.Place.id)
+            stmt = stmt.offset(offset)
+            if limit is not None:
+                stmt = stmt.limit(limit)
+            places = list(s.scalars(stmt))
+            robots = robots_of(s, [p.id for p in places])
+            return [as_place(p, robots.get(p.id, ())) for p in places]
+        return self._read(q)
+
+    def count_places(self, *, robot: str | None = None, label: str | None = None, since: float | None = None,
+                     until: float | None = None) -> int:
+        def q(s: OrmSession) -> int:
+            stmt = place_filter(select(func.count()).select_from(S.Place), robot, label, since, until)
+            return int(s.scalar(stmt))
+        return self._read(q)
+
+    def get_frame(self, frame_id: int, *, vectors: bool = True, thumbnail: bool = True) -> FrameRecord:
+        def q(s: OrmSession) -> FrameRecord:
+            f = s.get(S.Frame, frame_id)
+            if f is None:
+                raise NotFoundError(f"no frame {frame_id}")
+            vec = vectors_of(s, [frame_id]).get(frame_id, {}) if vectors else {}
+            return as_frame(f, vec, thumbnail)
+        return self._read(q)
+
+    def frames_of_place(self, place_id: int, *, limit: int | None = None, newest_first: bool = True,
+                        vectors: bool = False, thumbnail: bool = False) -> list[FrameRecord]:
+        def q(s: OrmSession) -> list[FrameRecord]:
+            stmt = select(S.Frame).where(S.Frame.place_id == place_id)
+            if thumbnail:
+                stmt = stmt.options(undefer(S.Frame.thumbnail))
+            stmt = stmt.order_by(S.Frame.id.desc() if newest_first else S.Frame.id)
+            if limit is not None:
+                stmt = stmt.limit(limit)
+            frames = list(s.scalars(stmt))
+            vec = vectors_of(s, [f.id for f in frames]) if vectors else {}
+            return [as_frame(f, vec.get(f.id, {}), thumbnail) for f in frames]
+        return self._read(q)
+
+    def get_thumbnail(self, frame_id: int) -> tuple[bytes, str] | None:
+        """(bytes, media type) of a frame's thumbnail, None when it has none; NotFoundError for an unknown frame."""
+        def q(s: OrmSession):
+            row = s.execute(select(S.Frame.thumbnail, S.Frame.thumbnail_type).where(S.Frame.id == frame_id)).first()
+            if row is None:
+                raise NotFoundError(f"no frame {frame_id}")
+            return None if row[0] is None else (bytes(row[0]), row[1] or "image/jpeg")
+        return self._read(q)
+
+    def iter_retrieval_vectors(self, channel: str, *, batch: int = 20000) -> Iterator[tuple[int, int, bytes]]:
+        """(frame_id, place_id, vector bytes) of every kept frame that has ``channel``, by frame id; streamed in
+        batches (keyset pagination: each batch is its own short read, so a running writer is never held up)."""
+        last = -1
+        while True:
+            def q(s: OrmSession, after: int = last):
+                stmt = (select(S.FrameVector.frame_id, S.Frame.place_id, S.FrameVector.data)
+                        .join(S.Frame, S.Frame.id == S.FrameVector.frame_id)
+                        .where(S.FrameVector.channel == channel, S.FrameVector.frame_id > after)
+                        .order_by(S.FrameVector.frame_id).limit(batch))
+                return raw_rows(s.connection(), stmt)
+            rows = self._read(q)
+            for fid, pid, data in rows:
+                yield int(fid), int(pid), bytes(data)
+            if len(rows) < batch:
+                return
+            last = rows[-1][0]
+
+    def retrieval_channels(self) -> list[str]:
+        return self._read(lambda s: sorted(s.scalars(select(S.FrameVector.channel).distinct())))
+
+    def get_edge(self, edge_id: int) -> EdgeRecord:
+        def q(s: OrmSession) -> EdgeRecord:
+            e = s.get(S.Edge, edge_id)
+            if e is None:
+                raise NotFoundError(f"no edge {edge_id}")
+            return as_edge(e)
+        return self._read(q)
+
+    def list_edges(self, *, place_id: int | None = None, kind: str | None = None,
+                   include_removed: bool = False, limit: int | None = None, offset: int = 0) -> list[EdgeRecord]:
+        """Edges by id; ``place_id``: edges touching that place (either end)."""
+        def q(s: OrmSession) -> list[EdgeRecord]:
+            stmt = select(S.Edge)
+            if place_id is not None:
+                stmt = stmt.where((S.Edge.lo == place_id) | (S.Edge.hi == place_id))
+            if kind is not None:
+                stmt = stmt.where(S.Edge.kind == kind)
+            if not include_removed:
+                stmt = stmt.where(S.Edge.removed.is_(False))
+            stmt = stmt.order_by(S.Edge.id).offset(offset)
+            if limit is not None:
+                stmt = stmt.limit(limit)
+            return [as_edge(e) for e in s.scalars(stmt)]
+        return self._read(q)
+
+    def robot_state(self, robot_id: str) -> RobotState | None:
+        def q(s: OrmSession):
+            r = s.get(S.Robot, robot_id)
+            return None if r is None else as_robot_state(r)
+        return self._read(q)
+
+    def list_robots(self) -> list[RobotState]:
+        return self._read(lambda s: [as_robot_state(r) for r in s.scalars(select(S.Robot).order_by(S.Robot.id))])
+
+    def list_sessions(self, robot_id: str | None = None) -> list[SessionRecord]:
+        def q(s: OrmSession):
+            stmt = select(S.Session).order_by(S.Session.id)
+            if robot_id is not None:
+                stmt = stmt.where(S.Session.robot_id == robot_id)
+            return [SessionRecord(x.id, x.robot_id, x.started, x.ended) for x in s.scalars(stmt)]
+        return self._read(q)
+
+    def load_art_state(self, owner: str = "default") -> dict[str, Any] | None:
+        """The last saved Fuzzy ART state of ``owner`` (exactly as saved), None if none was saved."""
+        def q(s: OrmSession):
+            meta = s.get(S.ArtMeta, owner)
+            if meta is None:
+                return None
+            blocks: dict[str, list[bytes]] = {}
+            rows = s.execute(select(S.ArtRow.name, S.ArtRow.data).where(S.ArtRow.owner == owner)
+                             .order_by(S.ArtRow.name, S.ArtRow.row))
+            for name, data in rows:
+                blocks.setdefault(name, []).append(bytes(data))
+            return join_state(meta.state, blocks)
+        return self._read(q)
+
+    def load_patch_memory(self, owner: str = "default") -> dict[int, PatchEntry]:
+        """Long-term memory of ``owner``: category -> its best-fit patch."""
+        def q(s: OrmSession):
+            rows = s.scalars(select(S.PatchMemoryRow).where(S.PatchMemoryRow.owner == owner)
+                             .order_by(S.PatchMemoryRow.category))
+            return {r.category: as_patch(r) for r in rows}
+        return self._read(q)
+
+    def stats(self) -> dict[str, int]:
+        def q(s: OrmSession):
+            def n(model, *where):
+                return int(s.scalar(select(func.count()).select_from(model).where(*where)))
+            return {"places": n(S.Place), "frames": n(S.Frame), "edges": n(S.Edge, S.Edge.removed.is_(False)),
+                    "robots": n(S.Robot), "sessions": n(S.Session), "patches": n(S.PatchMemoryRow),
+                    "rev": int(s.scalar(select(S.ChangeCounter.value)))}
+        return self._read(q)
+
+    #: column order of the rows ``change_rows`` returns (the place row ends with its robots tuple)
+    PLACE_COLUMNS = ("id", "first_seen", "last_seen", "visit_count", "reference_frame_id", "label", "note",
+                     "created_by", "rev", "robots")
+    EDGE_COLUMNS = ("id", "src", "dst", "kind", "score", "robot_id", "created_at", "updated_at", "count", "note",
+                    "removed", "rev")
+
+    def change_rows(self, rev: int, upto: int | None = None) -> tuple[list[tuple], list[tuple], int]:
+        """``changes_since`` as plain tuples (``PLACE_COLUMNS`` / ``EDGE_COLUMNS``): the fast path of a
+        100k-place graph load."""
+        def q(orm: OrmSession):
+            conn = orm.connection()
+            top = upto if upto is not None else int(conn.scalar(select(S.ChangeCounter.value)))
+            P, E, PR = S.Place, S.Edge, S.PlaceRobot
+            rows = raw_rows(conn, select(P.id, P.first_seen, P.last_seen, P.visit_count, P.reference_frame_id,
+                                          P.label, P.note, P.created_by, P.rev)
+                             .where(P.rev > rev, P.rev <= top).order_by(P.id))
+            if rev <= 0:  # full load: all of place_robot in one go
+                robots: dict[int, list[str]] = {}
+                for pid, rid in raw_rows(conn, select(PR.place_id, PR.robot_id)):
+                    robots.setdefault(pid, []).append(rid)
+                robots_t = {k: tuple(sorted(v)) if len(v) > 1 else tuple(v) for k, v in robots.items()}
+            else:
+                robots_t = robots_of(orm, [r[0] for r in rows])
+            places = [(*r, robots_t.get(r[0], ())) for r in rows]
+            edges = [(*r[:10], bool(r[10]), r[11]) for r in raw_rows(conn, select(
+                E.id, E.src, E.dst, E.kind, E.score, E.robot_id, E.created_at, E.updated_at, E.count, E.note,
+                E.removed, E.rev).where(E.rev > rev, E.rev <= top).order_by(E.id))]
+            return places, edges, top
+        return self._read(q)
+
+    def changes_since(self, rev: int, upto: int | None = None
+                      ) -> tuple[list[PlaceRecord], list[EdgeRecord], int]:
+        """Places and edges (removed ones included) changed by transactions with ``rev < r <= upto``.
+        ``upto`` defaults to the current change counter, read first (in the same snapshot): all transactions
+        up to it are committed, so calling again with the returned high-water mark misses nothing.
+        Returns (places, edges, upto)."""
+        places, edges, top = self.change_rows(rev, upto)
+        return ([PlaceRecord(**dict(zip(self.PLACE_COLUMNS, r, strict=True))) for r in places],
+                [EdgeRecord(**dict(zip(self.EDGE_COLUMNS, r[:10], strict=True)), removed=bool(r[10]), rev=r[11])
+                 for r in edges], top)
+
+    def graph(self):
+        """The in-memory networkx view of the place graph (one per store, loaded on first call, kept current
+        with this store's own writes; call ``.refresh()`` to see other processes' writes)."""
+        with self._graph_lock:
+            if self._graph is None:
+                from .graph import PlaceGraph
+
+                self._graph = PlaceGraph(self, follow=True)
+            return self._graph
+
+
+# ---------------------------------------------------------------------- helpers
+def raw_rows(conn, stmt) -> list[tuple]:
+    """Rows of a simple SELECT (integer / float / text / bytes columns) straight from the DBAPI cursor of
+    ``conn``'s transaction: a 100k-row fetch without SQLAlchemy's per-row result processing."""
+    compiled = stmt.compile(dialect=conn.dialect)
+    params = compiled.params
+    args = tuple(params[k] for k in compiled.positiontup) if compiled.positional else params
+    raw = conn.connection.driver_connection
+    # psycopg: binary results (bytea arrives as bytes, not as hex text to decode)
+    cur = raw.cursor(binary=True) if conn.dialect.name == "postgresql" else raw.cursor()
+    try:
+        cur.execute(str(compiled), args)
+        return cur.fetchall()
+    finally:
+        cur.close()
+
+
+def place_filter(stmt, robot, label, since, until):
+    if robot is not None:
+        stmt = stmt.where(S.Place.id.in_(select(S.PlaceRobot.place_id).where(S.PlaceRobot.robot_id == robot)))
+    if label is not None:
+        stmt = stmt.where(S.Place.label == label)
+    if since is not None:
+        stmt = stmt.where(S.Place.last_seen >= since)
+    if until is not None:
+        stmt = stmt.where(S.Place.first_seen <= until)
+    return stmt
+
+
+def robots_of(s: OrmSession, place_ids: list[int]) -> dict[int, tuple[str, ...]]:
+    out: dict[int, list[str]] = {}
+    for i in range(0, len(place_ids), 900):
+        chunk = place_ids[i : i + 900]
+        for pid, rid in s.execute(select(S.PlaceRobot.place_id, S.PlaceRobot.robot_id)
+                                  .where(S.PlaceRobot.place_id.in_(chunk))):
+            out.setdefault(pid, []).append(rid)
+    return {k: tuple(sorted(v)) for k, v in out.items()}
+
+
+def vectors_of(s: OrmSession, frame_ids: list[int]) -> dict[int, dict[str, bytes]]:
+    out: dict[int, dict[str, bytes]] = {}
+    for i in range(0, len(frame_ids), 900):
+        chunk = frame_ids[i : i + 900]
+        for fid, ch, data in s.execute(select(S.FrameVector.frame_id, S.FrameVector.channel, S.FrameVector.data)
+                                       .where(S.FrameVector.frame_id.in_(chunk))):
+            out.setdefault(fid, {})[ch] = bytes(data)
+    return out

@@ -1,0 +1,364 @@
+"""The write side of ``MapStore``: ``Writer``, the unit of work of one ``store.write()`` block.
+
+Places, frames (with their retrieval vectors), edges, sessions, short-term (Fuzzy ART) and long-term (patch)
+memory, and the retention policy. Every write call first bumps the map's change counter once per transaction
+(``Writer._begin``): that row lock serialises writers across processes and gives the transaction its ``rev``,
+stamped on every place / edge row it changes (see ``storage.store``).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterable
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from sqlalchemy import case, delete, func, select, update
+from sqlalchemy.orm import Session as OrmSession
+
+from . import schema as S  # noqa: N812  (S.Place, S.Frame, ... read like the tables)
+from .records import FrameRecord, NotFoundError, StorageError
+from .state_codec import split_state
+
+if TYPE_CHECKING:
+    from .store import MapStore
+
+_SKELETON = "\0skeleton"  # key of the saved JSON skeleton in the per-owner ART cache (no array has this name)
+
+
+class _Batch:
+    """The open transaction of one or more ``write()`` blocks."""
+
+    def __init__(self, session: OrmSession) -> None:
+        self.session = session
+        self.rev: int | None = None
+        self.blocks = 0
+        self.started = time.monotonic()
+        self.art: dict[str, dict[str, Any]] = {}
+        self.place_robots: set[tuple[int, str]] = set()
+        self.robots: set[str] = set()
+        self.writers: list[Writer] = []
+
+    def add(self, w: Writer) -> None:
+        self.blocks += 1
+        self.rev = w.rev if w.rev is not None else self.rev
+        self.art.update(w._art_pending)
+        self.place_robots |= w._place_robots_new
+        self.robots |= w._robots_new
+        self.writers.append(w)
+
+
+class Writer:
+    """The unit of work of one ``store.write()`` block. Not thread-safe: use it from the thread that opened it.
+
+    Methods raise ``NotFoundError`` for unknown ids and ``ValueError`` for invalid arguments; either aborts the
+    whole block (nothing of it is committed) unless the caller catches it inside the block.
+    """
+
+    def __init__(self, store: MapStore, batch: _Batch) -> None:
+        self._store = store
+        self._batch = batch
+        self._s = batch.session
+        self.rev: int | None = batch.rev  # set: an earlier block of this transaction bumped the counter
+        self.pruned: list[int] = []  # frame ids deleted by the retention policy in this transaction
+        self._frame_places: set[int] = set()
+        self._art_pending: dict[str, dict[str, Any]] = {}
+        self._place_robots_new: set[tuple[int, str]] = set()
+        self._robot_updates: dict[str, dict[str, Any]] = {}
+        self._robots_new: set[str] = set()
+        self._closed = False
+        self._committed = False
+
+    @property
+    def committed(self) -> bool:
+        return self._committed
+
+    def _begin(self) -> int:
+        if self._closed:
+            raise StorageError("write block already ended")
+        if self.rev is None:
+            self.rev = int(self._s.execute(
+                update(S.ChangeCounter).where(S.ChangeCounter.id == 1)
+                .values(value=S.ChangeCounter.value + 1).returning(S.ChangeCounter.value)).scalar_one())
+        return self.rev
+
+    def _finish(self) -> None:
+        self._write_robot_updates()
+        keep = self._store.keep_last_frames
+        if keep is not None and self._frame_places:
+            self.pruned.extend(self._prune(sorted(self._frame_places), keep))
+        self._s.flush()
+
+    def _upsert(self, model, values: list[dict[str, Any]], keys: list[str], update_cols: list[str] | None) -> None:
+        """INSERT ... ON CONFLICT (keys) DO UPDATE / NOTHING, as an executemany of one cached statement."""
+        if not values:
+            return
+        self._s.execute(self._store._upsert_stmt(model, tuple(keys), tuple(update_cols or ())), values)
+
+    def _ensure_robot(self, robot_id: str, stamp: float) -> dict[str, Any]:
+        """Make sure the robot row exists; returns its pending update (written once, at the end of the block)."""
+        if not isinstance(robot_id, str) or not robot_id or len(robot_id) > 128:
+            raise ValueError(f"robot id must be a non-empty string of at most 128 characters, got {robot_id!r}")
+        u = self._robot_updates.get(robot_id)
+        if u is None:
+            if robot_id not in self._store._robots and robot_id not in self._batch.robots:
+                # insert-or-nothing: another process may be adding the same robot; rows are never deleted
+                self._upsert(S.Robot, [{"id": robot_id, "first_seen": stamp, "last_seen": stamp}], ["id"], None)
+                self._robots_new.add(robot_id)
+            u = self._robot_updates[robot_id] = {"last_seen": stamp}
+        u["last_seen"] = max(u["last_seen"], stamp)
+        return u
+
+    def _write_robot_updates(self) -> None:
+        R = S.Robot
+        for robot_id, u in self._robot_updates.items():
+            values: dict[str, Any] = {k: v for k, v in u.items() if k != "last_seen"}
+            values["last_seen"] = case((R.last_seen < u["last_seen"], u["last_seen"]), else_=R.last_seen)
+            self._s.execute(update(R).where(R.id == robot_id).values(**values))
+        self._robot_updates.clear()
+
+    def _place(self, place_id: int) -> S.Place:
+        p = self._s.get(S.Place, place_id)
+        if p is None:
+            raise NotFoundError(f"no place {place_id}")
+        return p
+
+    # -- robots / sessions
+    def begin_session(self, robot_id: str, started: float | None = None) -> int:
+        self._begin()
+        started = time.time() if started is None else float(started)
+        robot = self._ensure_robot(robot_id, started)
+        sess = S.Session(robot_id=robot_id, started=started)
+        self._s.add(sess)
+        self._s.flush()
+        robot["last_session_id"] = sess.id
+        return sess.id
+
+    def end_session(self, session_id: int, ended: float | None = None) -> None:
+        self._begin()
+        sess = self._s.get(S.Session, session_id)
+        if sess is None:
+            raise NotFoundError(f"no session {session_id}")
+        sess.ended = time.time() if ended is None else float(ended)
+
+    # -- places
+    def add_place(self, robot_id: str, stamp: float, *, label: str | None = None) -> int:
+        """A new place first seen by ``robot_id`` at ``stamp`` (visit count 1, no reference frame yet)."""
+        rev = self._begin()
+        stamp = float(stamp)
+        robot = self._ensure_robot(robot_id, stamp)
+        p = S.Place(first_seen=stamp, last_seen=stamp, visit_count=1, created_by=robot_id, label=label, rev=rev)
+        self._s.add(p)
+        self._s.flush()
+        self._upsert(S.PlaceRobot, [{"place_id": p.id, "robot_id": robot_id}], ["place_id", "robot_id"], None)
+        self._place_robots_new.add((p.id, robot_id))
+        robot["last_place_id"] = p.id
+        return p.id
+
+    def touch_place(self, place_id: int, stamp: float, *, robot_id: str | None = None, visit: bool = False) -> None:
+        """The robot is (still) at the place: extend last seen; ``visit=True`` counts a new visit (a revisit)."""
+        rev = self._begin()
+        p = self._place(place_id)
+        stamp = float(stamp)
+        p.last_seen = max(p.last_seen, stamp)
+        p.first_seen = min(p.first_seen, stamp)
+        if visit:
+            p.visit_count += 1
+        p.rev = rev
+        if robot_id is not None:
+            robot = self._ensure_robot(robot_id, stamp)
+            robot["last_place_id"] = place_id
+            key = (place_id, robot_id)
+            # place_robot rows are never deleted, so a remembered pair needs no statement
+            if key not in self._store._place_robots and key not in self._batch.place_robots:
+                self._upsert(S.PlaceRobot, [{"place_id": place_id, "robot_id": robot_id}], ["place_id", "robot_id"],
+                             None)
+                self._place_robots_new.add((place_id, robot_id))
+
+    def set_reference_frame(self, place_id: int, frame_id: int) -> None:
+        """The place's reference frame (thesis 4.1.1); it must be a frame of that place. Never pruned."""
+        rev = self._begin()
+        p = self._place(place_id)
+        f = self._s.get(S.Frame, frame_id)
+        if f is None:
+            raise NotFoundError(f"no frame {frame_id}")
+        if f.place_id != place_id:
+            raise ValueError(f"frame {frame_id} belongs to place {f.place_id}, not {place_id}")
+        p.reference_frame_id = frame_id
+        p.rev = rev
+
+    def set_label(self, place_id: int, label: str | None) -> None:
+        rev = self._begin()
+        if label is not None and len(label) > 256:
+            raise ValueError("label longer than 256 characters")
+        p = self._place(place_id)
+        p.label = label or None
+        p.rev = rev
+
+    def set_note(self, place_id: int, note: str | None) -> None:
+        rev = self._begin()
+        p = self._place(place_id)
+        p.note = note or None
+        p.rev = rev
+
+    # -- frames
+    def add_frame(self, frame: FrameRecord) -> int:
+        """Store a kept frame (its retrieval vectors in ``frame_vector``); returns the frame id. Also moves the
+        robot's "last" pointers (place, frame, seq, session) so a restarted writer can continue."""
+        self._begin()
+        if frame.kind not in S.FRAME_KINDS:
+            raise ValueError(f"frame kind must be one of {S.FRAME_KINDS}, got {frame.kind!r}")
+        place = self._place(frame.place_id)
+        stamp = float(frame.stamp)
+        robot = self._ensure_robot(frame.robot_id, stamp)
+        grid = frame.category_grid
+        rows = cols = None
+        grid_bytes = None
+        if grid is not None:
+            g = np.asarray(grid)
+            if g.ndim != 2 or g.dtype.kind not in "iu":
+                raise ValueError(f"category grid must be a 2-D integer array, got {g.dtype} {g.shape}")
+            rows, cols = g.shape
+            grid_bytes = np.ascontiguousarray(g, dtype="<i4").tobytes()
+        for name, data in frame.vectors.items():
+            if not isinstance(name, str) or not name or len(name) > 64:
+                raise ValueError(f"retrieval channel names are strings of 1..64 characters, got {name!r}")
+            if not isinstance(data, (bytes, bytearray, memoryview)):
+                raise ValueError(f"retrieval vector {name!r} must be bytes, got {type(data).__name__}")
+        f = S.Frame(robot_id=frame.robot_id, session_id=frame.session_id, seq=int(frame.seq), stamp=stamp,
+                    place_id=place.id, kind=frame.kind, source=frame.source, grid_rows=rows, grid_cols=cols,
+                    category_grid=grid_bytes, descriptor=frame.descriptor, similarity=frame.similarity,
+                    thumbnail=frame.thumbnail, thumbnail_type=frame.thumbnail_type or
+                    (None if frame.thumbnail is None else "image/jpeg"))
+        self._s.add(f)
+        self._s.flush()
+        for name, data in frame.vectors.items():
+            self._s.add(S.FrameVector(frame_id=f.id, channel=name, data=bytes(data)))
+        robot.update(last_frame_id=f.id, last_seq=int(frame.seq), last_place_id=place.id)
+        if frame.session_id is not None:
+            robot["last_session_id"] = frame.session_id
+        self._frame_places.add(place.id)
+        return f.id
+
+    # -- edges
+    def add_edge(self, src: int, dst: int, kind: str, *, score: float | None = None, robot_id: str | None = None,
+                 stamp: float | None = None, note: str | None = None) -> int:
+        """An edge between two places; one row per unordered pair and kind: adding it again bumps its count and
+        ``updated_at``, takes the new score (and un-removes it). Returns the edge id."""
+        rev = self._begin()
+        if kind not in S.EDGE_KINDS:
+            raise ValueError(f"edge kind must be one of {S.EDGE_KINDS}, got {kind!r}")
+        if src == dst:
+            raise ValueError(f"an edge needs two different places, got {src} -> {dst}")
+        self._place(src)
+        self._place(dst)
+        stamp = time.time() if stamp is None else float(stamp)
+        lo, hi = min(src, dst), max(src, dst)
+        existing = self._s.scalars(select(S.Edge).where(S.Edge.lo == lo, S.Edge.hi == hi, S.Edge.kind == kind)
+                                   ).first()
+        if existing is not None:
+            existing.count += 1
+            existing.updated_at = max(existing.updated_at, stamp)
+            if score is not None:
+                existing.score = float(score)
+            if note is not None:
+                existing.note = note
+            existing.removed = False
+            existing.rev = rev
+            return existing.id
+        e = S.Edge(src=src, dst=dst, lo=lo, hi=hi, kind=kind, score=None if score is None else float(score),
+                   robot_id=robot_id, created_at=stamp, updated_at=stamp, count=1, removed=False, note=note, rev=rev)
+        self._s.add(e)
+        self._s.flush()
+        return e.id
+
+    def remove_edge(self, edge_id: int) -> None:
+        """Mark an edge removed (kept as a tombstone so other processes' views drop it on refresh)."""
+        rev = self._begin()
+        e = self._s.get(S.Edge, edge_id)
+        if e is None:
+            raise NotFoundError(f"no edge {edge_id}")
+        e.removed = True
+        e.rev = rev
+
+    # -- memories
+    def save_art_state(self, state: dict[str, Any], owner: str = "default") -> None:
+        """Short-term memory: ``FuzzyART.to_state()`` of ``owner``. Arrays are stored in row blocks and only the
+        blocks that changed since the last save are rewritten, so saving every frame stays cheap."""
+        self._begin()
+        skeleton, arrays = split_state(state)
+        cache = self._batch.art.get(owner) or self._store._art_cache.get(owner)
+        if cache is None:  # first save in this process: what the database holds
+            cache = {}
+            rows = self._s.execute(select(S.ArtRow.name, S.ArtRow.row, S.ArtRow.data)
+                                   .where(S.ArtRow.owner == owner).order_by(S.ArtRow.name, S.ArtRow.row))
+            for name, _row, data in rows:
+                cache.setdefault(name, []).append(bytes(data))
+            meta = self._s.get(S.ArtMeta, owner)
+            if meta is not None:
+                cache[_SKELETON] = meta.state
+        new_cache: dict[str, Any] = {}
+        upserts: list[dict[str, Any]] = []
+        for name, arr in arrays.items():
+            old = cache.get(name, [])
+            for i, block in enumerate(arr.blocks):
+                if i >= len(old) or old[i] != block:
+                    upserts.append({"owner": owner, "name": name, "row": i, "data": block})
+            if len(old) > len(arr.blocks):
+                self._s.execute(delete(S.ArtRow).where(S.ArtRow.owner == owner, S.ArtRow.name == name,
+                                                       S.ArtRow.row >= len(arr.blocks)))
+            new_cache[name] = arr.blocks
+        for name in set(cache) - set(arrays) - {_SKELETON}:
+            self._s.execute(delete(S.ArtRow).where(S.ArtRow.owner == owner, S.ArtRow.name == name))
+        for i in range(0, len(upserts), 500):
+            self._upsert(S.ArtRow, upserts[i : i + 500], ["owner", "name", "row"], ["data"])
+        if cache.get(_SKELETON) != skeleton:  # the skeleton changes when an array changes shape
+            self._upsert(S.ArtMeta, [{"owner": owner, "state": skeleton, "saved_at": time.time()}], ["owner"],
+                         ["state", "saved_at"])
+        new_cache[_SKELETON] = skeleton
+        self._art_pending[owner] = new_cache
+
+    def upsert_patch(self, category: int, signature: np.ndarray, pixels: bytes, *, distance: float,
+                     source_frame_id: int | None = None, source: str | None = None, owner: str = "default",
+                     pixels_type: str = "image/png") -> None:
+        """Long-term memory (thesis 3.1.2): the best-fit patch of ``category`` (the caller decides "best")."""
+        self._begin()
+        sig = np.ascontiguousarray(signature, dtype="<f8")
+        if sig.ndim != 1:
+            raise ValueError(f"patch signature must be 1-D, got shape {sig.shape}")
+        if not isinstance(pixels, (bytes, bytearray, memoryview)):
+            raise ValueError("patch pixels must be encoded image bytes (PNG)")
+        self._upsert(S.PatchMemoryRow, [{
+            "owner": owner, "category": int(category), "signature": sig.tobytes(), "pixels": bytes(pixels),
+            "pixels_type": pixels_type, "source_frame_id": source_frame_id, "source": source,
+            "distance": float(distance), "updated_at": time.time()}], ["owner", "category"],
+            ["signature", "pixels", "pixels_type", "source_frame_id", "source", "distance", "updated_at"])
+
+    # -- retention
+    def _prune(self, place_ids: Iterable[int] | None, keep_last: int) -> list[int]:
+        """Delete frames beyond each place's reference frame + last ``keep_last`` others (None: all places)."""
+        self._s.flush()
+        doomed: list[int] = []
+        if place_ids is None:  # the whole map: one window query
+            F, P = S.Frame, S.Place
+            refs = select(P.reference_frame_id).where(P.reference_frame_id.is_not(None))
+            ranked = (select(F.id, func.row_number().over(partition_by=F.place_id, order_by=F.id.desc()).label("rn"))
+                      .where(F.id.not_in(refs)).subquery())
+            doomed = list(self._s.scalars(select(ranked.c.id).where(ranked.c.rn > keep_last)))
+            place_ids = ()
+        for pid in place_ids:
+            ref = select(S.Place.reference_frame_id).where(S.Place.id == pid).scalar_subquery()
+            stmt = (select(S.Frame.id).where(S.Frame.place_id == pid, S.Frame.id != func.coalesce(ref, -1))
+                    .order_by(S.Frame.id.desc()).offset(keep_last))
+            doomed.extend(self._s.scalars(stmt))
+        if not doomed:
+            return []
+        self._begin()
+        for i in range(0, len(doomed), 500):
+            chunk = doomed[i : i + 500]
+            self._s.execute(update(S.PatchMemoryRow).where(S.PatchMemoryRow.source_frame_id.in_(chunk))
+                            .values(source_frame_id=None))
+            self._s.execute(delete(S.FrameVector).where(S.FrameVector.frame_id.in_(chunk)))
+            self._s.execute(delete(S.Frame).where(S.Frame.id.in_(chunk)))
+        self._s.expire_all()
+        return doomed
