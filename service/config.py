@@ -131,22 +131,34 @@ class ZenohSettings(_Section):
         return value
 
 
-class Ros2TopicSettings(_Section):
-    """One ROS 2 image topic to follow, published through rmw_zenoh or zenoh-bridge-ros2dds (no ROS needed)."""
+ROBOT_PLACEHOLDER = "{robot}"
 
-    topic: str = Field(..., min_length=2, description="ROS 2 topic name, e.g. /robot1/camera/image_raw")
+
+class Ros2TopicSettings(_Section):
+    """One ROS 2 image topic to follow, published through rmw_zenoh or zenoh-bridge-ros2dds (no ROS needed).
+    A fleet is one entry whose topic has a ``{robot}`` name part (``/fleet/{robot}/camera/image_raw``): that part
+    is the robot id."""
+
+    topic: str = Field(..., min_length=2, description="ROS 2 topic name, e.g. /robot1/camera/image_raw, or with "
+                       "a {robot} name part for a fleet: /fleet/{robot}/camera/image_raw")
     message: str = Field("image", pattern="^(image|compressed)$", description="sensor_msgs Image or CompressedImage")
     transport: str = Field("rmw_zenoh", pattern="^(rmw_zenoh|bridge)$", description="rmw_zenoh or zenoh-bridge-ros2dds")
     domain_id: int = Field(0, ge=0, le=232, description="ROS_DOMAIN_ID (rmw_zenoh keys start with it)")
     bridge_namespace: str = Field("", description="zenoh-bridge-ros2dds namespace prefixed to the topic, if any")
-    robot_id: str | None = Field(None, description="robot id for this topic; default: the topic's first name part")
+    robot_id: str | None = Field(None, description="robot id for this topic; default: the {robot} part, else the "
+                                 "bridge namespace (its last part), else the topic's first name part")
     key: str | None = Field(None, description="explicit Zenoh key expression (overrides the one built from the above)")
 
     @field_validator("topic")
     @classmethod
     def _topic(cls, value: str) -> str:
-        if not value.strip("/") or any(c in value for c in "*$#? "):
+        parts = value.strip("/").split("/")
+        if not value.strip("/") or any(c in value.replace(ROBOT_PLACEHOLDER, "") for c in "*$#? {}") or "" in parts:
             raise ValueError(f"not a ROS 2 topic name: {value!r}")
+        if parts.count(ROBOT_PLACEHOLDER) > 1:
+            raise ValueError(f"topic {value!r}: at most one {ROBOT_PLACEHOLDER} name part")
+        if ROBOT_PLACEHOLDER in value and ROBOT_PLACEHOLDER not in parts:
+            raise ValueError(f"topic {value!r}: {ROBOT_PLACEHOLDER} must be a whole name part")
         return value
 
     @field_validator("robot_id")
@@ -165,7 +177,8 @@ class IngestSettings(_Section):
         "drop_oldest", pattern="^(drop_oldest|drop_newest)$", description="full queue: drop_oldest keeps the newest"
     )
     receive_buffer: int = Field(
-        64, ge=1, le=100_000, description="Zenoh ring channel between the network and the receive thread"
+        1024, ge=1, le=100_000, description="samples between the Zenoh callback (which counts them) and the "
+        "receive thread; overflow is counted as dropped (receive_buffer)"
     )
     workers: int = Field(2, ge=1, le=64, description="processing threads (one robot is never processed by two at once)")
     max_queued_bytes: int = Field(
@@ -176,7 +189,15 @@ class IngestSettings(_Section):
     max_robots: int = Field(256, ge=1, description="frames from further robot ids are rejected")
     native_frames: bool = Field(True, description="subscribe to semslam/v1/robots/*/frames")
     ros2: list[Ros2TopicSettings] = Field(default_factory=list, description="ROS 2 image topics to follow")
+    ros2_node: str = Field("semslam", pattern=r"^[A-Za-z_][A-Za-z0-9_]*$",
+                           description="ROS 2 node name of the daemon's rmw_zenoh graph presence")
+    ros2_graph: bool = Field(True, description="declare rmw_zenoh liveliness tokens (node + one subscription per "
+                             "topic) so ROS 2 publishers see a subscriber")
     reject_log_interval_s: float = Field(5.0, gt=0.0, description="at most one log line per reason per interval")
+    reject_event_interval_s: float = Field(
+        1.0, gt=0.0, description="at most one `rejected` event per robot id per interval (the next says how many "
+        "were suppressed)")
+    robot_idle_s: float = Field(600.0, gt=0.0, description="a robot slot (stats, queue) silent this long is freed")
 
 
 class DaemonSettings(_Section):
@@ -284,6 +305,6 @@ def settings_reference() -> str:
         model = f.annotation
         doc = (model.__doc__ or "").strip().splitlines()[0] if model.__doc__ else ""
         out += [f"### `[{section}]`", "", doc, "", *table(model, ""), ""]
-    out += ["### `[[ingest.ros2]]` (one table per topic)", "", Ros2TopicSettings.__doc__.strip(), "",
+    out += ["### `[[ingest.ros2]]` (one table per topic)", "", " ".join(Ros2TopicSettings.__doc__.split()), "",
             *table(Ros2TopicSettings, ""), ""]
     return "\n".join(out)

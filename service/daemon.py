@@ -2,7 +2,8 @@
 
 Threads (none of them ever calls into Zenoh from a Zenoh callback; every subscriber / queryable uses a channel):
 
-* receive threads (``ingest.Receiver``): one per followed key expression, ring channels, check + enqueue only;
+* the receive thread (``ingest.Receiver``): frame subscribers' callbacks only count and buffer; it checks +
+  enqueues; ``ros2_graph.Ros2Graph`` declares the rmw_zenoh liveliness tokens (ROS 2 graph presence);
 * processing workers (``ingest.FrameQueues``): decode, ``Mapper.process_frame``, publish the event;
 * the stats thread: answers ``semslam/v1/stats`` from a snapshot of counters (no database, no mapper lock);
 * the map API (``api.zenoh_transport.ZenohQueryServer`` with its own workers, ``api.http_transport.HttpServer``);
@@ -91,6 +92,7 @@ class Daemon:
         self.stats = Stats(self.daemon_id)
         self.queues: FrameQueues | None = None
         self.receiver: Receiver | None = None
+        self.graph = None
         self._stop = threading.Event()
         self._publishers: dict[str, Any] = {}
         self._pub_lock = threading.Lock()
@@ -122,10 +124,15 @@ class Daemon:
         self._start_stats()
         self._token = self.session.liveliness().declare_token(alive_key(self.daemon_id))
         self._start_api()
-        self.queues = FrameQueues(self.processor, s.ingest, self.stats, on_outcome=self._publish_event)
+        self.queues = FrameQueues(self.processor, s.ingest, self.stats, on_outcome=self._publish_event,
+                                  on_reject=self._publish_rejected)
         self.queues.start()
         self.receiver = Receiver(self.session, self.queues, s.ingest, self.stats)
         self.receiver.start()
+        if s.ingest.ros2_graph and any(t.transport == "rmw_zenoh" for t in s.ingest.ros2):
+            from service.ros2_graph import Ros2Graph
+
+            self.graph = Ros2Graph(self.session, s.ingest).start()
         log.info("daemon %s up: %d place(s) in the map, %d worker(s), queue %d per robot (%s)", self.daemon_id,
                  self.stats.places_at_start, s.ingest.workers, s.ingest.queue_size, s.ingest.queue_policy)
         return self
@@ -196,6 +203,13 @@ class Daemon:
                     self._publishers[rid] = pub
         pub.put(json.dumps(event_of(outcome, self.daemon_id, processing_ms, total_ms)))
 
+    def _publish_rejected(self, robot_id: str, event: dict) -> None:
+        """A rate-limited ``rejected`` event (``ingest.RejectEvents``) on the robot's events key."""
+        import zenoh
+
+        self.session.put(events_key(robot_id), json.dumps({**event, "daemon_id": self.daemon_id}),
+                         encoding=zenoh.Encoding.APPLICATION_JSON)
+
     def request_stop(self) -> None:
         """Safe from a signal handler: only sets an event."""
         self._stop.set()
@@ -218,6 +232,8 @@ class Daemon:
     def shutdown(self) -> None:
         t0 = time.monotonic()
         log.info("stopping: no new frames")
+        if self.graph is not None:
+            self.graph.stop()
         if self.receiver is not None:
             self.receiver.stop()
         if self.queues is not None and not self.queues.stop(self.settings.daemon.shutdown_timeout_s):

@@ -1,8 +1,8 @@
 """Zero-copy CDR parsing of ``sensor_msgs/msg/Image`` and ``sensor_msgs/msg/CompressedImage`` into numpy.
 
-ROS 2 robots publish these through rmw_zenoh (CDR with a 4-byte encapsulation header and a 33-byte attachment)
-or through zenoh-bridge-ros2dds (the DDS serialized payload, which starts with the same 4-byte header). The pixel
-data is never copied: the returned arrays are views into the payload buffer.
+ROS 2 robots publish these through rmw_zenoh (CDR with a 4-byte encapsulation header and a 33- or 77-byte
+attachment) or through zenoh-bridge-ros2dds (the DDS serialized payload, which starts with the same 4-byte
+header). The pixel data is never copied: the returned arrays are views into the payload buffer.
 
 Layout (XCDR1 / plain XCDR2 of final structs; alignment is relative to the byte after the encapsulation header)::
 
@@ -200,22 +200,66 @@ def image_array(msg: RosImage) -> np.ndarray:
 
 
 _RMW_ATTACHMENT = struct.Struct("<qqB16s")  # seq, source timestamp (ns), gid length (16), gid: 33 bytes
+_KEYED_FIELDS = ("sequence_number", "source_timestamp", "source_gid")
+
+
+def _varint(b: bytes, pos: int) -> tuple[int, int]:
+    """A LEB128 length (zenoh-ext serialization) at ``pos``: (value, next position)."""
+    value = shift = 0
+    while pos < len(b) and shift < 64:
+        byte = b[pos]
+        value |= (byte & 0x7F) << shift
+        pos += 1
+        if not byte & 0x80:
+            return value, pos
+        shift += 7
+    raise CdrError("rmw_zenoh attachment: truncated length")
+
+
+def _parse_keyed(b: bytes) -> RmwAttachment:
+    """rmw_zenoh 0.2.0-0.2.3 (Jazzy): zenoh-ext serialized (key, value) pairs, string keys "sequence_number",
+    "source_timestamp" (int64 LE each) and "source_gid" (16 length-prefixed bytes): 77 bytes."""
+    values: dict[str, object] = {}
+    pos = 0
+    while pos < len(b):
+        n, pos = _varint(b, pos)
+        key = b[pos : pos + n].decode("ascii", "replace")
+        pos += n
+        if key in ("sequence_number", "source_timestamp"):
+            if pos + 8 > len(b):
+                raise CdrError(f"rmw_zenoh attachment: truncated {key}")
+            values[key] = struct.unpack_from("<q", b, pos)[0]
+            pos += 8
+        elif key == "source_gid":
+            n, pos = _varint(b, pos)
+            values[key] = b[pos : pos + n]
+            pos += n
+        else:
+            raise CdrError(f"rmw_zenoh attachment: unknown key {key[:32]!r}")
+    if set(values) != set(_KEYED_FIELDS) or pos != len(b):
+        raise CdrError(f"rmw_zenoh keyed attachment with fields {sorted(values)}")
+    return RmwAttachment(int(values["sequence_number"]), int(values["source_timestamp"]), bytes(values["source_gid"]))
 
 
 def parse_rmw_attachment(att) -> RmwAttachment:
-    """The 33-byte rmw_zenoh attachment: int64 LE sequence number, int64 LE source timestamp (ns), length byte
-    (16), 16-byte publisher GID."""
+    """An rmw_zenoh publisher's attachment (zenoh-ext serialization), in either form:
+
+    * 33 bytes (rmw_zenoh >= 0.2.4 Jazzy, Kilted, Rolling; ``attachment_helpers.cpp`` since ros2/rmw_zenoh#605):
+      int64 LE sequence number, int64 LE source timestamp (ns), length byte (16), 16-byte publisher GID;
+    * 77 bytes (rmw_zenoh 0.2.0-0.2.3): the same three values, each after its string key."""
     b = bytes(att)
-    if len(b) != _RMW_ATTACHMENT.size:
-        raise CdrError(f"rmw_zenoh attachment has {len(b)} bytes, expected {_RMW_ATTACHMENT.size}")
-    seq, ts, n, gid = _RMW_ATTACHMENT.unpack(b)
-    if n != 16:
-        raise CdrError(f"rmw_zenoh attachment GID length byte is {n}, expected 16")
-    return RmwAttachment(seq, ts, gid)
+    if len(b) == _RMW_ATTACHMENT.size:
+        seq, ts, n, gid = _RMW_ATTACHMENT.unpack(b)
+        if n != 16:
+            raise CdrError(f"rmw_zenoh attachment GID length byte is {n}, expected 16")
+        return RmwAttachment(seq, ts, gid)
+    if b[:1] == b"\x0f" and b[1:16] == b"sequence_number":
+        return _parse_keyed(b)
+    raise CdrError(f"rmw_zenoh attachment has {len(b)} bytes, expected 33 (or the 77-byte keyed form)")
 
 
 def build_rmw_attachment(seq: int, source_timestamp_ns: int, gid: bytes = bytes(16)) -> bytes:
-    """The rmw_zenoh attachment for a publisher (used by tests and ``semslam replay --ros2``)."""
+    """The 33-byte rmw_zenoh attachment for a publisher (used by tests and ``semslam replay --ros2``)."""
     return _RMW_ATTACHMENT.pack(seq, source_timestamp_ns, 16, gid.ljust(16, b"\0")[:16])
 
 

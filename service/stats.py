@@ -1,11 +1,28 @@
-"""Daemon statistics: counters, per-robot rates and latency percentiles, cheap to update and to snapshot.
+"""Daemon statistics: exact frame accounting, per-robot rates and latency percentiles, cheap to update and snapshot.
 
-Updated from the receive and processing threads under one short lock; ``snapshot()`` (the ``semslam/v1/stats``
-reply and the periodic info log) copies a few numbers and takes percentiles of fixed-size windows.
+Accounting (one lock, so every ``snapshot()`` is exact)::
+
+    received == processed + rejected + dropped + queued        (globally, per robot, and for the unknown bucket)
+
+``received`` is counted in the Zenoh callback, before any buffer can drop the sample. ``queued`` is every sample
+received but not yet at an end: in the receive buffer, in a robot queue, or in a worker's hands (being decoded or
+mapped). Each sample ends exactly once, as processed, rejected (by reason) or dropped (by reason), in the bucket it
+was received in; ``queued`` is that difference, so it is exact by construction, also during shutdown.
+
+Buckets: a robot gets a slot (``robots[id]``) with its first valid frame; samples of ids without a slot (bad ids,
+unknown ids, one robot too many, the first frames of a new robot) count in the one ``unknown`` bucket, so garbage
+ids cannot grow the statistics. A new robot's first valid frame moves its ``received`` from ``unknown`` to the new
+slot (``admit``). Slots of robots silent for ``ingest.robot_idle_s`` with nothing queued are freed (``expire_idle``).
+
+``missing``: sequence numbers never received. A forward jump counts the skipped numbers, less the frames of that
+robot received since the last known sequence number whose own number is unknown (dropped in the receive buffer,
+or rejected before their attachment was read). A jump back, or forward by more than ``MAX_SEQ_JUMP``, restarts the
+count (a publisher restart; logged).
 """
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from collections import Counter, deque
@@ -14,8 +31,12 @@ from typing import Any
 
 import numpy as np
 
+log = logging.getLogger(__name__)
+
 _WINDOW = 2048  # latency samples kept for the percentiles
 _RATE_WINDOW_S = 10.0  # per-robot rates are over the last 10 s
+MAX_SEQ_JUMP = 1_000_000  # a larger forward jump of a sequence number restarts the count instead of adding to missing
+UNKNOWN = "(unknown)"
 
 
 class LatencyWindow:
@@ -39,19 +60,34 @@ class LatencyWindow:
                 "max": round(float(v.max()), 3)}
 
 
-@dataclass
+@dataclass(eq=False)
 class RobotStats:
+    """One bucket: a robot's slot, or the unknown-robot bucket."""
+
+    robot_id: str
     received: int = 0
     processed: int = 0
     dropped: int = 0
     rejected: int = 0
-    last_seq: int | None = None
-    last_rx_seq: int | None = None
+    last_seq: int | None = None  # of the last processed frame
+    last_rx_seq: int | None = None  # the last sequence number received
+    unseq: int = 0  # frames received since last_rx_seq whose own sequence number is unknown
     missing: int = 0
+    seq_restarts: int = 0
     places: int = 0
     revisits: int = 0
+    next_auto_seq: int = 0  # sequence numbers for publishers that send none
+    last_seen: float = field(default_factory=time.monotonic)
     processed_times: deque = field(default_factory=deque)
     received_times: deque = field(default_factory=deque)
+
+    @property
+    def queued(self) -> int:
+        return self.received - self.processed - self.rejected - self.dropped
+
+    def counts(self) -> dict[str, int]:
+        return {"received": self.received, "processed": self.processed, "rejected": self.rejected,
+                "dropped": self.dropped, "queued": self.queued}
 
 
 def _stamp(times: deque, now: float) -> None:
@@ -71,7 +107,10 @@ def _rate(times: deque, now: float) -> float:
 
 
 class Stats:
-    """Counters of one daemon run (plus the map's place count at start, so ``places`` is the map's total)."""
+    """Counters of one daemon run (plus the map's place count at start, so ``places`` is the map's total).
+
+    Receive side: ``bucket_of(id)`` + ``on_received(bucket)`` in the Zenoh callback; every sample then ends with
+    one of ``on_processed`` / ``on_rejected`` / ``on_dropped`` on the bucket it was received in."""
 
     def __init__(self, daemon_id: str = "", places_at_start: int = 0) -> None:
         self._lock = threading.Lock()
@@ -79,64 +118,106 @@ class Stats:
         self.started = time.time()
         self.received = 0
         self.processed = 0
-        self.dropped = Counter()  # "queue_full" / "shutdown"
-        self.rejected = Counter()  # by reason
-        self.missing = 0  # sequence numbers skipped by robots (frames that never reached the daemon)
-        self.failed = 0  # processing raised (mapper error): logged, counted, the daemon goes on
+        self.dropped = Counter()  # by reason: receive_buffer, queue_full, memory_budget, shutdown
+        self.rejected = Counter()  # by reason (frame_decoding.REJECT_REASONS)
+        self.warnings = Counter()  # accepted with a fallback (e.g. an rmw attachment that did not parse)
+        self.missing = 0
+        self.seq_restarts = 0
         self.places_at_start = places_at_start
         self.new_places = 0
         self.revisits = 0
+        self.robots_expired = 0
+        self.unknown = RobotStats(UNKNOWN)
         self.robots: dict[str, RobotStats] = {}
         self.processing_ms = LatencyWindow()
         self.receive_to_event_ms = LatencyWindow()
-        self.queue_depth = 0
 
-    def _robot(self, robot_id: str) -> RobotStats:
-        r = self.robots.get(robot_id)
-        if r is None:
-            r = self.robots[robot_id] = RobotStats()
-        return r
+    # --- buckets -------------------------------------------------------------------------------------------------
+    def bucket_of(self, robot_id: str | None) -> RobotStats:
+        """The robot's slot if it has one, else the unknown bucket (a dict read: safe in a Zenoh callback)."""
+        return (self.robots.get(robot_id) if robot_id is not None else None) or self.unknown
 
-    def on_received(self, robot_id: str | None) -> None:
+    def admit(self, robot_id: str, bucket: RobotStats, max_robots: int) -> RobotStats | None:
+        """A valid frame of ``robot_id`` received in ``bucket``: the robot's slot (created, and the frame's
+        ``received`` moved into it, when the robot is new), or None when ``max_robots`` slots are taken."""
+        with self._lock:
+            r = self.robots.get(robot_id)
+            if r is None:
+                if len(self.robots) >= max_robots:
+                    return None
+                r = self.robots[robot_id] = RobotStats(robot_id)
+            if bucket is not r:
+                bucket.received -= 1
+                r.received += 1
+                _stamp(r.received_times, time.monotonic())
+            return r
+
+    def expire_idle(self, idle_s: float, now: float | None = None) -> list[str]:
+        """Free the slots of robots silent for ``idle_s`` with nothing queued; returns their ids."""
+        now = time.monotonic() if now is None else now
+        with self._lock:
+            gone = [rid for rid, r in self.robots.items() if now - r.last_seen > idle_s and r.queued == 0]
+            for rid in gone:
+                del self.robots[rid]
+            self.robots_expired += len(gone)
+        return gone
+
+    # --- events --------------------------------------------------------------------------------------------------
+    def on_received(self, bucket: RobotStats) -> None:
+        now = time.monotonic()
         with self._lock:
             self.received += 1
-            if robot_id is None:  # rejected before a robot was known (bad key, too many robots)
-                return
-            r = self._robot(robot_id)
-            r.received += 1
-            _stamp(r.received_times, time.monotonic())
+            bucket.received += 1
+            bucket.last_seen = now
+            if bucket is not self.unknown:
+                _stamp(bucket.received_times, now)
 
-    def on_sequence(self, robot_id: str, seq: int) -> None:
-        """Note an accepted frame's sequence number: a jump forward counts the frames that never arrived (lost
-        upstream, or in the receive ring when the receive thread was starved). A jump back (robot restarted)
-        is not counted."""
+    def on_sequence(self, bucket: RobotStats, seq: int | None) -> None:
+        """Note a received frame's sequence number (None: a frame whose number is unknown)."""
         with self._lock:
-            r = self._robot(robot_id)
-            if r.last_rx_seq is not None and seq > r.last_rx_seq + 1:
-                self.missing += seq - r.last_rx_seq - 1
-                r.missing += seq - r.last_rx_seq - 1
-            r.last_rx_seq = seq
+            if seq is None:
+                bucket.unseq += 1
+                return
+            last = bucket.last_rx_seq
+            if last is not None:
+                jump = seq - last
+                if jump > MAX_SEQ_JUMP or jump <= 0:
+                    bucket.seq_restarts += 1
+                    self.seq_restarts += 1
+                    log.info("robot %s: sequence number %d after %d: counting from here (publisher restart?)",
+                             bucket.robot_id, seq, last)
+                else:
+                    gap = max(0, jump - 1 - bucket.unseq)
+                    bucket.missing += gap
+                    self.missing += gap
+            bucket.last_rx_seq = seq
+            bucket.unseq = 0
 
-    def on_rejected(self, reason: str, robot_id: str | None = None) -> None:
+    def auto_seq(self, bucket: RobotStats) -> int:
+        """The next sequence number for a robot whose publisher sends none."""
+        with self._lock:
+            bucket.next_auto_seq += 1
+            return bucket.next_auto_seq - 1
+
+    def on_rejected(self, reason: str, bucket: RobotStats | None = None) -> None:
         with self._lock:
             self.rejected[reason] += 1
-            if robot_id is not None and robot_id in self.robots:
-                self.robots[robot_id].rejected += 1
+            (bucket or self.unknown).rejected += 1
 
-    def on_dropped(self, robot_id: str, why: str, n: int = 1) -> None:
+    def on_dropped(self, bucket: RobotStats, why: str, n: int = 1) -> None:
         with self._lock:
             self.dropped[why] += n
-            self._robot(robot_id).dropped += n
+            bucket.dropped += n
 
-    def on_failed(self) -> None:
+    def on_warning(self, reason: str) -> None:
         with self._lock:
-            self.failed += 1
+            self.warnings[reason] += 1
 
-    def on_processed(self, robot_id: str, seq: int, processing_ms: float, total_ms: float,
+    def on_processed(self, bucket: RobotStats, seq: int, processing_ms: float, total_ms: float,
                      new_place: bool, revisit: bool) -> None:
         with self._lock:
             self.processed += 1
-            r = self._robot(robot_id)
+            r = bucket
             r.processed += 1
             r.last_seq = seq
             _stamp(r.processed_times, time.monotonic())
@@ -149,43 +230,49 @@ class Stats:
             self.processing_ms.add(processing_ms)
             self.receive_to_event_ms.add(total_ms)
 
+    # --- reading -------------------------------------------------------------------------------------------------
     def snapshot(self) -> dict[str, Any]:
         now = time.monotonic()
         with self._lock:
             robots = {
                 rid: {
-                    "received": r.received,
-                    "processed": r.processed,
-                    "dropped": r.dropped,
-                    "rejected": r.rejected,
+                    **r.counts(),
                     "last_seq": r.last_seq,
                     "missing": r.missing,
+                    "seq_restarts": r.seq_restarts,
                     "new_places": r.places,
                     "revisits": r.revisits,
+                    "idle_s": round(now - r.last_seen, 3),
                     "rate_in_hz": round(_rate(r.received_times, now), 2),
                     "rate_processed_hz": round(_rate(r.processed_times, now), 2),
                 }
                 for rid, r in self.robots.items()
             }
+            dropped_total = sum(self.dropped.values())
+            rejected_total = sum(self.rejected.values())
             return {
                 "daemon_id": self.daemon_id,
                 "uptime_s": round(time.time() - self.started, 3),
                 "received": self.received,
                 "processed": self.processed,
                 "dropped": dict(self.dropped),
-                "dropped_total": sum(self.dropped.values()),
+                "dropped_total": dropped_total,
                 "rejected": dict(self.rejected),
-                "rejected_total": sum(self.rejected.values()),
-                "failed": self.failed,
+                "rejected_total": rejected_total,
+                "queued": self.received - self.processed - dropped_total - rejected_total,
+                "failed": self.rejected.get("processing_failed", 0),
+                "warnings": dict(self.warnings),
                 "missing": self.missing,
-                "queued": self.queue_depth,
+                "seq_restarts": self.seq_restarts,
                 "places": self.places_at_start + self.new_places,
                 "new_places": self.new_places,
                 "revisits": self.revisits,
+                "robots_expired": self.robots_expired,
                 "latency_ms": {
                     "processing": self.processing_ms.summary(),
                     "receive_to_event": self.receive_to_event_ms.summary(),
                 },
+                "unknown_robots": self.unknown.counts(),
                 "robots": robots,
             }
 
@@ -193,8 +280,9 @@ class Stats:
         s = self.snapshot()
         lat = s["latency_ms"]["processing"]
         return (
-            f"received={s['received']} processed={s['processed']} dropped={s['dropped_total']} "
+            f"received={s['received']} processed={s['processed']} dropped={s['dropped_total']}"
+            f"{' ' + str(s['dropped']) if s['dropped'] else ''} "
             f"rejected={s['rejected_total']}{' ' + str(s['rejected']) if s['rejected'] else ''} "
-            f"missing={s['missing']} queued={s['queued']} places={s['places']} "
+            f"queued={s['queued']} missing={s['missing']} places={s['places']} "
             f"revisits={s['revisits']} robots={len(s['robots'])} processing p50={lat['p50']} p99={lat['p99']} ms"
         )

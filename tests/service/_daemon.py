@@ -63,14 +63,13 @@ class DaemonProcess:
         return None
 
     def wait_processed(self, session, n: int, timeout: float = 60.0, settle: bool = True) -> dict:
-        """Until processed + rejected + dropped + failed reaches ``n`` frames received."""
+        """Until ``n`` frames are received and none is queued (received = processed + rejected + dropped)."""
         deadline = time.monotonic() + timeout
         snap = None
         while time.monotonic() < deadline:
             snap = self.stats(session)
-            if snap and snap["received"] >= n and snap["queued"] == 0 and (
-                snap["processed"] + snap["rejected_total"] + snap["dropped_total"] + snap["failed"] >= snap["received"]
-            ):
+            if snap and snap["received"] >= n and snap["queued"] == 0:
+                assert snap["processed"] + snap["rejected_total"] + snap["dropped_total"] == snap["received"], snap
                 return snap
             time.sleep(0.1)
         raise AssertionError(f"not all {n} frames handled in {timeout} s: {snap}\n{self.log()[-3000:]}")

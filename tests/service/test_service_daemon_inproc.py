@@ -50,8 +50,11 @@ def test_daemon_events_stats_liveliness_and_shutdown():
                 pub.put(JPEG, attachment=fd.pack_attachment(seq, 100.0 + seq))
             pub.put(b"garbage", attachment=fd.pack_attachment(9, 1.0))
             deadline = time.monotonic() + 10
-            while len(events) < 5 and time.monotonic() < deadline:
+            while len(events) < 6 and time.monotonic() < deadline:
                 time.sleep(0.01)
+            rejected = [e for e in events if e["type"] == "rejected"]
+            events = [e for e in events if e["type"] != "rejected"]
+            assert [(e["reason"], e["seq"], e["robot_id"]) for e in rejected] == [("corrupt_image", 9, "r1")]
             assert [e["seq"] for e in events] == [0, 1, 2, 3, 4]
             assert events[0]["type"] == "new_place" and events[1]["type"] == "frame"
             assert events[0]["stamp"] == 100.0 and events[0]["daemon_id"] == "test-daemon"
@@ -80,7 +83,6 @@ def test_ros2_topics_rmw_zenoh_and_bridge():
     settings = load_settings(zenoh={"listen": [ep]}, http={"enabled": False},
                              daemon={"stats_log_interval_s": 0},
                              ingest={"queue_size": 100, "ros2": ros2, "native_frames": False})
-    settings.ingest.ros2[1].robot_id = "bot2"
     proc = FakeProcessor()
     d = Daemon(settings, processor=proc, store=FakeStore()).start()
     img = np.random.default_rng(3).integers(0, 255, (48, 64, 3), dtype=np.uint8)

@@ -70,7 +70,7 @@ def test_native_rejections():
         "empty_payload": (b"", "image/jpeg", ATT),
         "payload_too_large": (b"\xff" * 2048, "image/jpeg", ATT),
         "unknown_encoding": (JPEG, "text/plain", ATT),
-        "bad_attachment": (JPEG, "image/jpeg", None),
+        "bad_attachment": (IMG.tobytes(), fd.ENCODING_RAW, None),
         "corrupt_image": (JPEG[: len(JPEG) // 2], "image/jpeg", ATT),
         "raw_size_mismatch": (IMG.tobytes()[:-1], fd.ENCODING_RAW, raw_att),
         "unsupported_pixel_format": (IMG.tobytes(), fd.ENCODING_RAW, fd.pack_attachment(1, 2.0, 64, 48, 99)),
@@ -82,6 +82,10 @@ def test_native_rejections():
     assert _reason(fd.check_native, "r1", JPEG, "image/jpeg", ATT[:-1], LIMITS) == "bad_attachment"
     assert _reason(fd.check_native, "r1", JPEG, "image/jpeg", b"XXX" + ATT[3:], LIMITS) == "bad_attachment"
     assert _reason(fd.check_native, "r1", PNG[:-20], "image/png", ATT, LIMITS) == "corrupt_image"
+    assert _reason(fd.check_native, "r1", b"GIF89a" + bytes(64), "zenoh/bytes", None, LIMITS) == "unknown_encoding"
+    with pytest.raises(fd.Rejected) as ei:
+        fd.check_native("r1", JPEG[:100], "image/jpeg", ATT, LIMITS)
+    assert ei.value.seq == 7  # the sequence number read before the rejection (for the missing count)
     assert _reason(fd.check_native, "r1", JPEG, "image/jpeg", ATT, fd.Limits(max_image_pixels=100)) == "image_too_large"
 
 
@@ -115,7 +119,7 @@ def test_ros2_image(encoding):
     data = np.ascontiguousarray(px).astype("<u2" if px.dtype == np.uint16 else np.uint8).tobytes()
     msg = Image(Header(Time(5, 500_000_000), "cam"), 48, 64, encoding, 0, 64 * ch * px.itemsize, data)
     att = ros2_cdr.build_rmw_attachment(11, 5_500_000_000)
-    p = fd.check_ros2("robot1", "image", msg.serialize(), att, LIMITS, fallback_seq=0)
+    p = fd.check_ros2("robot1", "image", msg.serialize(), att, LIMITS)
     assert (p.seq, p.stamp) == (11, 5.5)
     np.testing.assert_array_equal(fd.decode_pixels(p), expect)
 
@@ -123,21 +127,53 @@ def test_ros2_image(encoding):
 @pytest.mark.parametrize("fmt,payload", [("jpeg", JPEG), ("png", PNG), ("rgb8; jpeg compressed bgr8", JPEG)])
 def test_ros2_compressed(fmt, payload):
     msg = CompressedImage(Header(Time(1, 0), "cam"), fmt, payload)
-    p = fd.check_ros2("robot1", "compressed", msg.serialize(), None, LIMITS, fallback_seq=4)
-    assert p.seq == 4 and p.stamp == 1.0
+    p = fd.check_ros2("robot1", "compressed", msg.serialize(), None, LIMITS)
+    assert p.seq is None and p.stamp == 1.0 and p.warning is None
     assert fd.decode_pixels(p).shape == IMG.shape
 
 
 def test_ros2_rejections():
     good = CompressedImage(Header(Time(1, 0), "cam"), "jpeg", JPEG).serialize()
-    assert _reason(fd.check_ros2, "r", "compressed", good[: len(good) // 2], None, LIMITS, 0) == "bad_cdr"
-    assert _reason(fd.check_ros2, "r", "compressed", good, b"\x01\x02", LIMITS, 0) == "bad_attachment"
-    tiff = CompressedImage(Header(Time(1, 0), "cam"), "tiff", JPEG).serialize()
-    assert _reason(fd.check_ros2, "r", "compressed", tiff, None, LIMITS, 0) == "unknown_encoding"
+    assert _reason(fd.check_ros2, "r", "compressed", good[: len(good) // 2], None, LIMITS) == "bad_cdr"
+    tiff = CompressedImage(Header(Time(1, 0), "cam"), "tiff", b"II*\x00" + bytes(64)).serialize()
+    assert _reason(fd.check_ros2, "r", "compressed", tiff, None, LIMITS) == "unknown_encoding"
     bayer = Image(Header(Time(1, 0), "cam"), 2, 2, "bayer_rggb8", 0, 2, bytes(4)).serialize()
-    assert _reason(fd.check_ros2, "r", "image", bayer, None, LIMITS, 0) == "unsupported_pixel_format"
+    assert _reason(fd.check_ros2, "r", "image", bayer, None, LIMITS) == "unsupported_pixel_format"
     short = Image(Header(Time(1, 0), "cam"), 2, 2, "rgb8", 0, 6, bytes(11)).serialize()
-    assert _reason(fd.check_ros2, "r", "image", short, None, LIMITS, 0) == "bad_cdr"
+    assert _reason(fd.check_ros2, "r", "image", short, None, LIMITS) == "bad_cdr"
+
+
+def test_ros2_attachment_that_does_not_parse_falls_back_with_a_warning():
+    good = CompressedImage(Header(Time(1, 0), "cam"), "jpeg", JPEG).serialize()
+    p = fd.check_ros2("r", "compressed", good, b"\x01\x02", LIMITS)
+    assert p.seq is None and p.warning == "bad_rmw_attachment"
+    # a CompressedImage whose format says nothing: the container from the data's magic bytes
+    p = fd.check_ros2("r", "compressed", CompressedImage(Header(Time(0, 0), "cam"), "", PNG).serialize(), None, LIMITS)
+    assert p.kind == "png" and p.stamp is None
+
+
+@pytest.mark.parametrize("encoding", ["", "zenoh/bytes", "application/octet-stream", "zenoh/bytes;x"])
+@pytest.mark.parametrize("ext", [".jpg", ".png", ".webp"])
+def test_untyped_payloads_are_sniffed_and_the_attachment_is_optional(encoding, ext):
+    data = cv2.imencode(ext, IMG)[1].tobytes()
+    p = fd.check_native("r1", data, encoding, None, LIMITS)
+    assert p.kind == {".jpg": "jpeg", ".png": "png", ".webp": "webp"}[ext]
+    assert (p.seq, p.stamp, p.width, p.height) == (None, None, 64, 48)
+    assert fd.decode_pixels(p).shape == IMG.shape
+    p = fd.check_native("r1", data, encoding, ATT, LIMITS)
+    assert (p.seq, p.stamp) == (7, 1700000000.25)
+
+
+def test_attachment_version_2_carries_a_pose_and_version_1_still_parses():
+    att = fd.pack_attachment(3, 12.5, pose=(1.0, -2.0, 0.5, 0.25))
+    assert len(att) == 64 and att[:4] == b"SSF\x02"
+    a = fd.parse_attachment(att)
+    assert (a.seq, a.stamp, a.pose) == (3, 12.5, (1.0, -2.0, 0.5, 0.25))
+    assert fd.parse_attachment(fd.pack_attachment(3, 12.5)).pose is None
+    assert fd.check_native("r1", JPEG, "image/jpeg", att, LIMITS).pose == (1.0, -2.0, 0.5, 0.25)
+    for bad in (att[:-1], b"SSF\x01" + att[4:], b"SSF\x02" + att[4:32], att[:32] + np.array([np.nan] * 4).tobytes()):
+        with pytest.raises(fd.Rejected, match="bad_attachment"):
+            fd.parse_attachment(bad)
 
 
 def test_readme_publisher_example_matches_the_attachment_layout():

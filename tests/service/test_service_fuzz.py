@@ -61,9 +61,9 @@ def _malformed(rng, jpeg: bytes, cdr: bytes):
         return "ros2", payload, "application/cdr", ros2_cdr.build_rmw_attachment(1, 0), "bad_cdr"
     if k == 5:  # empty
         return "native", b"", "image/jpeg", att, "empty_payload"
-    if k == 6:  # bad / missing attachment
-        bad = None if rng.random() < 0.5 else rng.bytes(int(rng.integers(0, 40)))
-        if bad is not None and len(bad) == 32:
+    if k == 6:  # a native attachment that is none (the attachment itself is optional)
+        bad = rng.bytes(int(rng.integers(0, 70)))
+        if len(bad) in (32, 64):
             bad = bad[:31]
         return "native", jpeg, "image/jpeg", bad, "bad_attachment"
     if k == 7:  # unknown encoding

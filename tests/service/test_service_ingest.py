@@ -137,17 +137,6 @@ def test_processing_failure_is_counted_and_the_worker_goes_on():
     assert stats.snapshot()["failed"] == 1
 
 
-def test_too_many_robots_and_bad_ids():
-    q, _ = _queues(FakeProcessor(), max_robots=2)
-    q.admit("a")
-    q.admit("b")
-    q.admit("a")
-    with pytest.raises(fd.Rejected, match="too_many_robots"):
-        q.admit("c")
-    with pytest.raises(fd.Rejected, match="bad_robot_id"):
-        q.admit("@hidden")
-
-
 def test_ros2_keys():
     s = ros2_subscription(Ros2TopicSettings(topic="/robot1/camera/image_raw"))
     assert s.key == "0/robot1/camera/image_raw/sensor_msgs::msg::dds_::Image_/*" and s.robot_id == "robot1"
@@ -155,8 +144,22 @@ def test_ros2_keys():
     assert s.key == "3/cam/compressed/sensor_msgs::msg::dds_::CompressedImage_/*" and s.robot_id == "r9"
     s = ros2_subscription(Ros2TopicSettings(topic="/camera/image_raw", transport="bridge", bridge_namespace="bot1"))
     assert s.key == "bot1/camera/image_raw"
+    assert s.robot_id == "bot1"  # the bridge namespace is the default robot id
     s = ros2_subscription(Ros2TopicSettings(topic="/x", transport="bridge", key="*/camera/image_raw"))
     assert s.robot_id is None and s.robot_chunk == 0
+
+
+def test_ros2_fleet_placeholder():
+    s = ros2_subscription(Ros2TopicSettings(topic="/fleet/{robot}/camera/image_raw"))
+    assert s.key == "0/fleet/*/camera/image_raw/sensor_msgs::msg::dds_::Image_/*" and s.robot_id is None
+    assert s.robot_of("0/fleet/robot7/camera/image_raw/sensor_msgs::msg::dds_::Image_/RIHS01_x") == "robot7"
+    s = ros2_subscription(Ros2TopicSettings(topic="/{robot}/image/compressed", message="compressed",
+                                            transport="bridge", bridge_namespace="site/a"))
+    assert s.key == "site/a/*/image/compressed" and s.robot_of("site/a/bot3/image/compressed") == "bot3"
+    assert s.robot_of("site/a/@x/image/compressed") is None
+    for bad in ("/fleet/{robot}/{robot}/image", "/fleet/x{robot}/image", "/fleet/{rob}/image"):
+        with pytest.raises(ValueError):
+            Ros2TopicSettings(topic=bad)
 
 
 def test_receiver_over_zenoh_counts_every_frame():

@@ -159,3 +159,22 @@ def test_serialize_compressed_is_what_pycdr2_reads():
     assert (ref.format, ref.data, ref.header.frame_id) == ("jpeg", b"\xff\xd8abc", "c")
     assert ref.header.stamp.nanosec == 250_000_000
     assert buf == ref.serialize()
+
+
+def test_rmw_attachments_of_both_forms_from_the_zenoh_ext_serializer():
+    """rmw_zenoh >= 0.2.4 writes (int64, int64, 16 bytes), 0.2.0-0.2.3 the same after string keys: encoded here by
+    zenoh-python's own zenoh-ext serializer, not by us."""
+    from zenoh.ext import Int64, z_serialize
+
+    gid = bytes(range(16))
+    plain = z_serialize((Int64(42), Int64(1_700_000_000_123_456_789), gid)).to_bytes()
+    keyed = z_serialize(("sequence_number", Int64(42), "source_timestamp", Int64(1_700_000_000_123_456_789),
+                         "source_gid", gid)).to_bytes()
+    assert (len(plain), len(keyed)) == (33, 77)
+    assert plain == ros2_cdr.build_rmw_attachment(42, 1_700_000_000_123_456_789, gid)
+    for att in (plain, keyed):
+        a = ros2_cdr.parse_rmw_attachment(att)
+        assert (a.sequence_number, a.source_timestamp_ns, a.gid) == (42, 1_700_000_000_123_456_789, gid)
+    for bad in (keyed[:-1], keyed[:20], keyed.replace(b"source_gid", b"source_gix")):
+        with pytest.raises(ros2_cdr.CdrError):
+            ros2_cdr.parse_rmw_attachment(bad)
