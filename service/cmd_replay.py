@@ -4,11 +4,15 @@ from __future__ import annotations
 
 import argparse
 
-HELP = "publish a frame sequence (folder, sequence.txt, glob, video) as a robot, over Zenoh"
+HELP = "publish a frame sequence (folder, sequence.txt, glob, video, bag) as a robot, over Zenoh"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("src", help="directory, sequence.txt, glob pattern or video file")
+    parser.add_argument("src", help="directory, sequence.txt, glob pattern, video file or bag (rosbag2 folder, "
+                        ".mcap, .db3, ROS 1 .bag)")
+    parser.add_argument("--topic", default=None, help="bags: the image topic (default: the only one)")
+    parser.add_argument("--odom-topic", default=None, help="bags: nav_msgs/Odometry topic or TF child frame; the "
+                        "nearest pose goes in the attachment (version 2)")
     parser.add_argument("--robot", required=True, help="robot id (one Zenoh key chunk)")
     parser.add_argument("--fps", type=float, default=10.0, help="frames per second (default 10; 0: no pacing)")
     parser.add_argument("--loop", action="store_true", help="start over at the end (until interrupted)")
@@ -100,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     try:
         settings = load_settings(args.config)
-        source = open_frame_source(args.src)
+        source = open_frame_source(args.src, topic=args.topic, odom_topic=args.odom_topic)
     except (ValueError, FrameSourceError) as exc:
         print(f"semslam replay: {exc}", file=sys.stderr)
         return 2
@@ -132,7 +136,7 @@ def run(args: argparse.Namespace) -> int:
         next_t = time.monotonic()
         try:
             for _ in passes:
-                for _i, _name, image in source:
+                for i, _name, image in source:
                     if args.limit is not None and sent >= args.limit:
                         break
                     if period:
@@ -140,12 +144,13 @@ def run(args: argparse.Namespace) -> int:
                         if delay > 0:
                             time.sleep(delay)
                         next_t = max(next_t + period, time.monotonic() - period)
-                    stamp = time.time()
+                    info = source.frame_info(i)  # bags: the recorded header stamp and pose
+                    stamp = info.stamp if info.stamp is not None else time.time()
                     if message:
                         payload, att = ros2_payload(image, args, message, seq, stamp)
                     else:
                         payload, _enc, w, h, pf = encode_frame(image, args.format, args.quality)
-                        att = pack_attachment(seq, stamp, w, h, pf)
+                        att = pack_attachment(seq, stamp, w, h, pf, pose=info.pose)
                     pub.put(payload, attachment=att)
                     seq += 1
                     sent += 1

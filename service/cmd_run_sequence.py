@@ -4,7 +4,12 @@ One JSON object per line per frame, in order::
 
     {"frame": i, "source": "...", "place_id": p, "new_place": bool, "similarity": s,
      "revisit": {"place_id": q, "frame": j, "score": x} | null,
-     "candidates": [{"frame": j, "place_id": q, "score": x}, ...]}
+     "candidates": [{"frame": j, "place_id": q, "score": x}, ...],
+     "pose": [x, y, z, yaw] | null}
+
+A bag (rosbag2 folder / ``.mcap`` / ``.db3`` / ROS 1 ``.bag``) is read through ``service.bag_source``: ``--topic``
+picks the image topic, the header stamps are the frames' stamps, ``--odom-topic`` (``nav_msgs/Odometry`` or a TF
+child frame) gives each frame the pose nearest in time.
 
 ``frame`` indices are 0-based positions in SRC; ``revisit.frame`` / ``candidates[].frame`` are the SRC positions
 of the stored frames that matched (frames stored by an earlier run on the same ``--db`` have no position in this
@@ -17,17 +22,22 @@ import argparse
 import json
 import sys
 
-HELP = "run a frame sequence (directory, sequence.txt, glob, video) through the mapper; write JSONL results"
+HELP = "run a frame sequence (directory, sequence.txt, glob, video, bag) through the mapper; write JSONL results"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("src", help="directory (sorted file names), sequence.txt listing, glob, or video file")
+    parser.add_argument("src", help="directory (sorted file names), sequence.txt listing, glob, video file, or bag "
+                        "(rosbag2 folder, .mcap, .db3, ROS 1 .bag)")
+    parser.add_argument("--topic", default=None, help="bags: the image topic (default: the only one)")
+    parser.add_argument("--odom-topic", default=None,
+                        help="bags: nav_msgs/Odometry topic or TF child frame giving each frame its pose")
     parser.add_argument("--out", required=True, help="results file (JSON lines)")
     parser.add_argument("--db", default=None, help="map database: a path (SQLite) or SQLAlchemy URL "
                         "(default: a fresh in-memory map)")
     parser.add_argument("--config", default=None, help="TOML settings file")
     parser.add_argument("--robot", default="robot0", help="robot id the frames are attributed to")
-    parser.add_argument("--fps", type=float, default=10.0, help="stamp = index / fps (default 10)")
+    parser.add_argument("--fps", type=float, default=10.0,
+                        help="stamp = index / fps (default 10; bags: the header stamps)")
     parser.add_argument("--limit", type=int, default=None, help="process only the first N frames")
     parser.add_argument("--skip-unreadable", action="store_true",
                         help="skip frames that cannot be read (with a warning) instead of stopping")
@@ -41,6 +51,8 @@ def _url(db: str | None) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    import inspect
+
     import cv2
     from tqdm import tqdm
 
@@ -56,7 +68,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"semslam run-sequence: {exc}", file=sys.stderr)
         return 2
     try:
-        source = open_frame_source(args.src, skip_unreadable=args.skip_unreadable)
+        source = open_frame_source(args.src, skip_unreadable=args.skip_unreadable, topic=args.topic,
+                                   odom_topic=args.odom_topic)
     except FrameSourceError as exc:
         print(f"semslam run-sequence: {exc}", file=sys.stderr)
         return 2
@@ -69,14 +82,23 @@ def run(args: argparse.Namespace) -> int:
     total = len(source) if args.limit is None else min(args.limit, len(source))
     index_of: dict[int, int] = {}  # stored frame id -> position in SRC
     mapper = Mapper(store, settings)
+
+    def process(robot, image, *, seq, stamp, source, pose):
+        if pose is not None and takes_pose:
+            return mapper.process_frame(robot, image, seq=seq, stamp=stamp, source=source, pose=pose)
+        return mapper.process_frame(robot, image, seq=seq, stamp=stamp, source=source)
+
+    takes_pose = "pose" in inspect.signature(mapper.process_frame).parameters
     bar = tqdm(total=total, unit="frame", disable=args.no_progress or not sys.stderr.isatty(), file=sys.stderr)
     try:
         with open(args.out, "w") as out:
             for i, name, image in source:
                 if i >= total:
                     break
+                info = source.frame_info(i)
+                stamp = info.stamp if info.stamp is not None else i / args.fps
                 try:
-                    res = mapper.process_frame(args.robot, image, seq=i, stamp=i / args.fps, source=name)
+                    res = process(args.robot, image, seq=i, stamp=stamp, source=name, pose=info.pose)
                 except ValueError as exc:  # a bad frame: counted, reported, the run goes on
                     print(f"semslam run-sequence: frame {i} ({name}): {exc}", file=sys.stderr)
                     mapper.stats["errors"] += 1
@@ -97,6 +119,7 @@ def run(args: argparse.Namespace) -> int:
                         "score": round(res.revisit.score, 4)},
                     "candidates": [{**ref(c.frame_id), "place_id": c.place_id, "score": round(c.score, 4)}
                                    for c in res.candidates],
+                    "pose": None if info.pose is None else [round(v, 6) for v in info.pose],
                 }
                 out.write(json.dumps(line) + "\n")
                 bar.update(1)

@@ -6,7 +6,11 @@
 - a ``sequence.txt`` (or any ``*.txt``) listing: one path per line, relative to the listing's folder
   (absolute paths allowed; blank lines and lines starting with ``#`` are ignored);
 - a glob pattern (``frames/*.png``): the matching image files, sorted;
-- a video file (anything OpenCV's ``VideoCapture`` opens: ``.mp4``, ``.avi``, ...).
+- a video file (anything OpenCV's ``VideoCapture`` opens: ``.mp4``, ``.avi``, ...);
+- a bag (``service.bag_source``): a rosbag2 folder (MCAP or sqlite3 storage), a ``.mcap`` / ``.db3`` file or a
+  ROS 1 ``.bag``; ``topic`` picks the image topic (default: the only one), ``odom_topic`` attaches poses.
+
+``frame_info(i)`` gives frame ``i``'s recorded stamp and pose (bags; None elsewhere) once it was yielded.
 
 Frames come out as BGR ``uint8`` (grey images are converted to 3 channels).
 
@@ -60,11 +64,23 @@ def read_image(path: str | Path) -> np.ndarray:
     return _to_bgr(image)
 
 
+@dataclass(frozen=True)
+class FrameInfo:
+    """What a recording knows about a frame besides its pixels."""
+
+    stamp: float | None = None  # capture stamp, seconds since the epoch
+    pose: tuple[float, float, float, float] | None = None  # x, y, z (m), yaw (rad)
+
+
 class FrameSource:
     """A finite, re-iterable sequence of frames: ``len()`` and iteration over ``(index, source_name, bgr)``."""
 
     def __len__(self) -> int:  # pragma: no cover - abstract
         raise NotImplementedError
+
+    def frame_info(self, i: int) -> FrameInfo:
+        """Stamp and pose of frame ``i`` when the source records them (bags), else empty."""
+        return FrameInfo()
 
     def __iter__(self) -> Iterator[tuple[int, str, np.ndarray]]:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -153,10 +169,18 @@ def _listing(path: Path, skip_unreadable: bool) -> ImageListSource:
     return ImageListSource(paths, names, skip_unreadable)
 
 
-def open_frame_source(src: str | Path, skip_unreadable: bool = False) -> FrameSource:
-    """Open ``src`` (directory, ``*.txt`` listing, glob, or video file); ``FrameSourceError`` when nothing fits."""
+def open_frame_source(src: str | Path, skip_unreadable: bool = False, topic: str | None = None,
+                      odom_topic: str | None = None) -> FrameSource:
+    """Open ``src`` (directory, ``*.txt`` listing, glob, video file or bag); ``FrameSourceError`` when nothing
+    fits. ``topic`` / ``odom_topic`` are for bags only."""
+    from service.bag_source import BagSource, is_bag
+
     s = str(src)
     path = Path(s)
+    if path.exists() and is_bag(path):
+        return BagSource(path, topic, odom_topic, skip_unreadable)
+    if topic is not None or odom_topic is not None:
+        raise FrameSourceError(f"--topic / --odom-topic are for bags (rosbag2 folder, .mcap, .db3, .bag): {s}")
     if path.is_dir():
         listing = path / "sequence.txt"
         files = sorted((p for p in path.iterdir() if p.is_file() and _is_image(p)), key=lambda p: p.name)
