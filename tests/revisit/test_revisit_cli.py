@@ -45,7 +45,7 @@ def test_run_sequence_and_evaluate(tmp_path):
                  "--db", str(tmp_path / "m.db"), "--no-progress"]) == 0
     lines = [json.loads(x) for x in out.read_text().splitlines()]
     assert [x["frame"] for x in lines] == list(range(40))
-    assert set(lines[0]) == {"frame", "source", "place_id", "new_place", "similarity", "revisit", "candidates"}
+    assert set(lines[0]) == {"frame", "source", "place_id", "new_place", "similarity", "revisit", "candidates", "pose"}
     assert lines[0]["new_place"] and lines[0]["source"] == "0000.png"
     hits = [x for x in lines[20:] if x["revisit"]]
     assert len(hits) >= 10 and all(x["revisit"]["frame"] in truth[x["frame"]] for x in hits)
