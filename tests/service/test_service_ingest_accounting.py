@@ -125,8 +125,10 @@ def test_flood_of_valid_and_garbage_robots_is_counted_exactly():
     assert set(final["robots"]) == {"r1", "r2", "late"}
     assert final["unknown_robots"]["processed"] == 0
     r1, r2 = final["robots"]["r1"], final["robots"]["r2"]
-    assert r1["processed"] + r1["dropped"] + r1["rejected"] == 2 * n_valid
-    assert r2["processed"] + r2["dropped"] + r2["rejected"] + final["unknown_robots"]["dropped"] >= n_valid
+    # a robot's samples before its first valid frame got it a slot count in the unknown bucket
+    assert sum(r["received"] for r in final["robots"].values()) + final["unknown_robots"]["received"] == total
+    assert r1["received"] <= 2 * n_valid and r2["received"] <= n_valid and r2["rejected"] == 0
+    assert r1["processed"] + r2["processed"] + 3 == final["processed"]
     assert final["robots"]["late"]["processed"] == 3
     assert final["processed"] == len(proc.calls)
     assert set(final["dropped"]) <= {"receive_buffer", "queue_full", "memory_budget"}
