@@ -24,14 +24,17 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from alembic import command
-from alembic.config import Config
-from alembic.script import ScriptDirectory
-from sqlalchemy import Connection, inspect, text
+if logging.getLogger("alembic").level == logging.NOTSET:  # Alembic's INFO chatter (plugins at import, impl per
+    logging.getLogger("alembic").setLevel(logging.WARNING)  # run); ours says what was upgraded. Explicit level kept.
 
-from . import schema as S  # noqa: N812
-from .engines import Engines, sqlite_engine
-from .records import SchemaVersionError, StorageError
+from alembic import command  # noqa: E402
+from alembic.config import Config  # noqa: E402
+from alembic.script import ScriptDirectory  # noqa: E402
+from sqlalchemy import Connection, inspect, text  # noqa: E402
+
+from . import schema as S  # noqa: E402, N812
+from .engines import Engines, sqlite_engine  # noqa: E402
+from .records import SchemaVersionError, StorageError  # noqa: E402
 
 log = logging.getLogger(__name__)
 
@@ -152,9 +155,11 @@ def bring_to_head(engines: Engines, *, create: bool, where: str, busy_ms: int) -
                 return found, False
             if found.revision is None and not create:
                 raise StorageError(f"{where}: no semslam map there (open with create=True to make one)")
-            if found.revision is not None:
+            if found.revision is None:
+                log.info("%s: creating a new map at schema revision %s", where, target)
+            else:
                 log.info("%s: upgrading the map schema from revision %s%s to %s", where, found.revision,
-                            "" if found.stamped else " (schema_version 1, unstamped)", target)
+                         "" if found.stamped else " (schema_version 1, unstamped)", target)
             run_upgrade(conn, found)
             if engines.dialect == "sqlite":
                 bad = conn.exec_driver_sql("PRAGMA foreign_key_check").fetchall()

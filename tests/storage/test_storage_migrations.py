@@ -10,6 +10,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -19,7 +20,7 @@ from alembic.autogenerate import compare_metadata
 from alembic.runtime.migration import MigrationContext
 from sqlalchemy.pool import NullPool
 
-from storage import FrameRecord, SchemaVersionError, StorageError, migrate, open_map_store
+from storage import FrameRecord, SchemaVersionError, StorageError, migrate, open_map_store, open_map_store_from
 from storage import schema as S  # noqa: N812
 from storage.state_codec import split_state
 
@@ -157,7 +158,7 @@ def test_read_only_refuses_writes_and_leaves_the_map_as_it_is(db_url):
         eid = w.add_edge(a, b, "traversal")
     store.close()
     before = _fingerprint(db_url)
-    ro = open_map_store(db_url, read_only=True)
+    ro = open_map_store_from(SimpleNamespace(database_url=db_url, busy_timeout_s=5.0), read_only=True)
     try:
         assert ro.read_only and ro.get_place(a).robots == ("r1",) and ro.graph().shortest_path(a, b) == [a, b]
         for attempt in (lambda: ro.write().__enter__(), lambda: ro.set_label(a, "x"), lambda: ro.set_note(a, "n"),
