@@ -1,13 +1,20 @@
 """The map query API over HTTP for operators: FastAPI routes under ``/api/v1``, OpenAPI at ``/docs``, the web
 viewer at ``/`` (static files in ``api/static``, no CDN). Every error is an ``api.models.ErrorBody`` JSON body
 with the matching status (parameter problems are 400, not FastAPI's 422, and say which parameter was wrong).
+
+Every route is a ``LimitedRoute``: before FastAPI reads and parses a body (it does so before any dependency runs)
+the route takes an admission slot (``api.limits``; none free: 503 busy with ``Retry-After``), checks a mutation's
+token (401 / 403), and reads the body itself against the route's cap (lookup image or ``api.max_body_bytes``),
+refusing a too large ``Content-Length`` before reading anything and a chunked body as soon as it passes the cap.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
+from collections.abc import Callable, Coroutine
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -15,6 +22,7 @@ from fastapi import Depends, FastAPI, Query, Request
 from fastapi import Path as PathParam
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, Response
+from fastapi.routing import APIRoute
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel
@@ -40,7 +48,16 @@ from .models import (
     PlaceList,
     PlacesQuery,
 )
-from .query import ApiError, MapQueries, PayloadTooLarge, accepted_parameters, validation_message
+from .query import (
+    ApiError,
+    BadRequest,
+    Busy,
+    MapQueries,
+    PayloadTooLarge,
+    accepted_parameters,
+    bearer_token,
+    validation_message,
+)
 
 log = logging.getLogger(__name__)
 
@@ -64,6 +81,56 @@ def _token(request: Request,
 Token = Annotated[str | None, Depends(_token)]
 PlaceId = Annotated[int, PathParam(ge=1, le=MAX_ID, description="place id")]
 LinkId = Annotated[int, PathParam(ge=1, le=MAX_ID, description="operator link (edge) id")]
+
+
+def limits(*, kind: str = "query", body: str = "json", mutation: bool = False) -> Callable[[Callable], Callable]:
+    """Mark an endpoint for ``LimitedRoute``: its admission class (``query`` / ``lookup``), its body cap (``json``:
+    ``max_body_bytes``, ``image``: ``max_lookup_image_bytes``) and whether it is a mutation (token first)."""
+    def mark(fn: Callable) -> Callable:
+        fn.__semslam_limits__ = (kind, body, mutation)
+        return fn
+    return mark
+
+
+async def read_capped(request: Request, cap: int, what: str) -> bytes:
+    """The request body, refused with 413 as soon as it is known to pass ``cap`` bytes: from ``Content-Length``
+    before reading anything, else while streaming (chunked transfer)."""
+    declared = request.headers.get("content-length")
+    if declared is not None:
+        if not declared.strip().isdigit():
+            raise BadRequest(f"Content-Length {declared[:40]!r} is not a byte count")
+        if int(declared) > cap:
+            raise PayloadTooLarge(f"{what} is {int(declared)} bytes; the limit is {cap} bytes")
+    chunks, n = [], 0
+    async for chunk in request.stream():
+        n += len(chunk)
+        if n > cap:
+            raise PayloadTooLarge(f"{what} is over {cap} bytes; the limit is {cap} bytes")
+        chunks.append(chunk)
+    return b"".join(chunks)
+
+
+class LimitedRoute(APIRoute):
+    """An ``APIRoute`` whose handler admits, authorises and size-checks the request before FastAPI touches the
+    body (FastAPI parses bodies before dependencies run, so a dependency could not do it)."""
+
+    def get_route_handler(self) -> Callable[[Request], Coroutine[Any, Any, Response]]:
+        inner = super().get_route_handler()
+        kind, body, mutation = getattr(self.endpoint, "__semslam_limits__", ("query", "json", False))
+
+        async def handler(request: Request) -> Response:
+            queries: MapQueries = request.app.state.queries
+            with queries.admission.slot(kind):
+                if mutation:
+                    queries.authorize(bearer_token(request.headers.get("authorization")))
+                if body == "image":
+                    cap, what = queries.max_image_bytes, "the lookup image"
+                else:
+                    cap, what = queries.max_body_bytes, "the request body"
+                request._body = await read_capped(request, cap, what)  # FastAPI's body() reads it from here
+                return await inner(request)
+
+        return handler
 
 
 def _j(model: BaseModel, status: int = 200, exclude_none: bool = False) -> Response:
@@ -98,11 +165,13 @@ def create_app(queries: MapQueries, settings: Any = None) -> FastAPI:
                   description="Places, place graph, paths, loop-closure lookup and operator edits of a semslam map. "
                               "The same queries are served over Zenoh under semslam/v1/map/**.")
     app.state.queries = queries
+    app.router.route_class = LimitedRoute
 
     @app.exception_handler(ApiError)
     async def _api_error(_request: Request, exc: ApiError) -> JSONResponse:
         queries.count(exc.code)
-        return JSONResponse(exc.body().model_dump(), status_code=exc.status)
+        headers = {"Retry-After": str(max(1, math.ceil(exc.retry_after_s)))} if isinstance(exc, Busy) else None
+        return JSONResponse(exc.body().model_dump(), status_code=exc.status, headers=headers)
 
     @app.exception_handler(RequestValidationError)
     async def _validation(request: Request, exc: RequestValidationError) -> JSONResponse:
@@ -176,6 +245,7 @@ def create_app(queries: MapQueries, settings: Any = None) -> FastAPI:
 
     # ------------------------------------------------------------------ lookup
     @app.get(f"{PREFIX}/lookup", response_model=LookupResult, responses=_ERRORS, tags=["lookup"])
+    @limits(kind="lookup")
     def lookup_frame(q: Annotated[LookupQuery, Query()]) -> Response:
         """Loop-closure lookup of a stored frame (``frame_id``)."""
         return _j(queries.lookup(q))
@@ -184,34 +254,28 @@ def create_app(queries: MapQueries, settings: Any = None) -> FastAPI:
               openapi_extra={"requestBody": {"required": True, "content": {
                   "image/jpeg": {"schema": {"type": "string", "format": "binary"}},
                   "image/png": {"schema": {"type": "string", "format": "binary"}}}}})
+    @limits(kind="lookup", body="image")
     async def lookup_image(request: Request, q: Annotated[LookupQuery, Query()]) -> Response:
-        """Loop-closure lookup of an image: the raw JPEG / PNG bytes as the body. Read-only."""
-        limit = queries.max_image_bytes
-        declared = request.headers.get("content-length")
-        if declared and declared.isdigit() and int(declared) > limit:
-            raise PayloadTooLarge(f"the lookup image is {int(declared)} bytes; the limit is {limit} bytes")
-        chunks, n = [], 0
-        async for chunk in request.stream():
-            n += len(chunk)
-            if n > limit:
-                raise PayloadTooLarge(f"the lookup image is over {limit} bytes; the limit is {limit} bytes")
-            chunks.append(chunk)
-        return _j(await run_in_threadpool(queries.lookup, q, b"".join(chunks)))
+        """Loop-closure lookup of an image: the raw JPEG / PNG / WebP bytes as the body. Read-only."""
+        return _j(await run_in_threadpool(queries.lookup, q, await request.body()))
 
     # ------------------------------------------------------------------ mutations
     @app.put(f"{PREFIX}/places/{{place_id}}/label", response_model=PlaceDetail, responses=_ERRORS,
              tags=["operator"])
+    @limits(mutation=True)
     def set_label(place_id: PlaceId, update: LabelUpdate, tok: Token) -> Response:
         return _j(queries.set_label(place_id, update, tok))
 
     @app.put(f"{PREFIX}/places/{{place_id}}/note", response_model=PlaceDetail, responses=_ERRORS,
              tags=["operator"])
+    @limits(mutation=True)
     def set_note(place_id: PlaceId, update: NoteUpdate, tok: Token) -> Response:
         return _j(queries.set_note(place_id, update, tok))
 
     @app.post(f"{PREFIX}/links", response_model=Link, status_code=201, responses={
         **_ERRORS, 200: {"model": Link, "description": "the link existed already (idempotent re-post)"}},
         tags=["operator"])
+    @limits(mutation=True)
     def add_link(link: LinkCreate, tok: Token) -> Response:
         """Create an operator link (201). Re-posting an existing link is idempotent: 200 with the link unchanged,
         unless the body gives a different note."""
@@ -219,6 +283,7 @@ def create_app(queries: MapQueries, settings: Any = None) -> FastAPI:
         return _j(result, status=201 if result.created else 200)
 
     @app.delete(f"{PREFIX}/links/{{link_id}}", response_model=Link, responses=_ERRORS, tags=["operator"])
+    @limits(mutation=True)
     def remove_link(link_id: LinkId, tok: Token) -> Response:
         return _j(queries.remove_link(link_id, tok))
 

@@ -221,8 +221,12 @@ class ApiInfo(_Out):
     mutations_enabled: bool = Field(description="whether an api token is configured")
     lookup_available: bool
     max_lookup_image_bytes: int
+    max_body_bytes: int = Field(description="largest request body of the other keys / routes (mutations)")
     errors: dict[str, int] = Field(default_factory=dict,
-                                   description="refused / failed requests since start, by error code")
+                                   description="refused / failed requests since start, by error code "
+                                   "(busy: refused because too many were in progress)")
+    pending: dict[str, int] = Field(default_factory=dict,
+                                    description="queries in progress or waiting now, by class (query, lookup)")
 
 
 # ----------------------------------------------------------------------------------------------- parameters

@@ -2,7 +2,8 @@
 
 ``MapQueries`` reads the map through ``storage.MapStore`` (and its networkx ``PlaceGraph`` view), asks the mapper
 for loop-closure lookups (read-only), returns pydantic models from ``api.models`` and raises ``ApiError``
-subclasses, which the transports turn into an HTTP status or a Zenoh ``reply_err``, both with an ``ErrorBody``.
+subclasses (``api.errors``), which the transports turn into an HTTP status or a Zenoh ``reply_err``, both with an
+``ErrorBody``. Its ``admission`` (``api.limits``) bounds the queries in progress on both transports together.
 """
 
 from __future__ import annotations
@@ -11,27 +12,41 @@ import logging
 import secrets
 import threading
 import time
-from collections.abc import Mapping
-from typing import Any, TypeVar
+from typing import Any
 
 import cv2
 import networkx as nx
 import numpy as np
-from pydantic import BaseModel, TypeAdapter, ValidationError
 
 from storage import NotFoundError as StoreNotFound
 from storage import StorageError
 
+from .errors import (
+    ApiError,
+    BadRequest,
+    Busy,
+    InvalidImage,
+    MutationsDisabled,
+    NotFound,
+    PayloadTooLarge,
+    Unauthorized,
+    Unavailable,
+    UnsupportedMediaType,
+    accepted_parameters,
+    bearer_token,
+    check_id,
+    parse_body,
+    parse_params,
+    validation_message,
+)
 from .image_header import HeaderError, dimensions, sniff
 from .layout import layout
+from .limits import Admission
 from .models import (
     EDGE_KINDS,
-    MAX_ID,
     ApiInfo,
-    ErrorBody,
     FrameRef,
     GraphQuery,
-    Id,
     LabelUpdate,
     Link,
     LinkCreate,
@@ -50,154 +65,20 @@ from .models import (
     PlaceSummary,
 )
 
+__all__ = [  # the error model is api.errors; re-exported here for the transports and older imports
+    "ApiError", "BadRequest", "Busy", "InvalidImage", "MutationsDisabled", "NotFound", "PayloadTooLarge",
+    "Unauthorized", "Unavailable", "UnsupportedMediaType", "accepted_parameters", "bearer_token", "check_id",
+    "parse_body", "parse_params", "validation_message", "MapQueries", "decode_image", "to_png",
+]
+
 log = logging.getLogger(__name__)
 
 DEFAULT_MAX_IMAGE_BYTES = 8 * 1024 * 1024
+DEFAULT_MAX_BODY_BYTES = 64 * 1024
+DEFAULT_MAX_PENDING = {"query": 64, "lookup": 8}
 DEFAULT_MAX_IMAGE_PIXELS = 4096 * 4096
 DEFAULT_PATH_KINDS = ("traversal", "revisit")
 GRAPH_REFRESH_S = 0.5  # other processes' writes show up in graph / path / neighbour answers within this time
-M = TypeVar("M", bound=BaseModel)
-
-
-# ----------------------------------------------------------------------------------------------- errors
-class ApiError(Exception):
-    """An error with an HTTP status and a machine-readable code; ``body()`` is what goes on the wire."""
-
-    status = 500
-    code = "internal_error"
-
-    def __init__(self, message: str) -> None:
-        super().__init__(message)
-        self.message = message
-
-    def body(self) -> ErrorBody:
-        return ErrorBody(status=self.status, error=self.code, message=self.message)
-
-
-class BadRequest(ApiError):  # noqa: N818 - HTTP status names
-    status, code = 400, "bad_request"
-
-
-class InvalidImage(BadRequest):
-    code = "invalid_image"
-
-
-class Unauthorized(ApiError):  # noqa: N818 - HTTP status names
-    status, code = 401, "unauthorized"
-
-
-class MutationsDisabled(ApiError):  # noqa: N818 - HTTP status names
-    status, code = 403, "mutations_disabled"
-
-
-class NotFound(ApiError):  # noqa: N818 - HTTP status names
-    status, code = 404, "not_found"
-
-
-class PayloadTooLarge(ApiError):  # noqa: N818 - HTTP status names
-    status, code = 413, "payload_too_large"
-
-
-class UnsupportedMediaType(ApiError):  # noqa: N818 - HTTP status names
-    status, code = 415, "unsupported_media_type"
-
-
-class Unavailable(ApiError):  # noqa: N818 - HTTP status names
-    status, code = 503, "unavailable"
-
-
-class Busy(Unavailable):
-    """Too many queries waiting: answered at once, before any work (HTTP: 503 with ``Retry-After``)."""
-
-    code = "busy"
-
-    def __init__(self, message: str, retry_after_s: float = 1.0) -> None:
-        super().__init__(message)
-        self.retry_after_s = retry_after_s
-
-
-_ECHO_CHARS = 60  # an error message quotes at most this much of the offending input
-
-
-def _echo(value: Any) -> str:
-    text = repr(value)
-    return text if len(text) <= _ECHO_CHARS else f"{len(str(value))} characters: {text[:_ECHO_CHARS]}..."
-
-
-def validation_message(exc: ValidationError, default_where: str = "query") -> str:
-    """One line per problem, naming the parameter: ``limit: Input should be ... (got 'abc')``."""
-    parts = []
-    for err in exc.errors():
-        raw = list(err.get("loc", ()))
-        where = raw.pop(0) if raw and raw[0] in ("query", "path", "body", "header") else default_where
-        loc = [str(x) for x in raw]
-        name = ".".join(loc) or where
-        if err.get("type") == "json_invalid":
-            parts.append(f"the body is not valid JSON ({err.get('msg', 'invalid')})")
-            continue
-        if err.get("type") == "extra_forbidden":
-            parts.append(f"unknown {'field' if where == 'body' else 'parameter'} {name!r}")
-            continue
-        msg = err.get("msg", "invalid")
-        if err.get("type") == "value_error":  # a model validator's own message
-            msg = msg.removeprefix("Value error, ")
-        elif "input" in err and err.get("type") != "missing" and not isinstance(err["input"], dict):
-            msg += f" (got {_echo(err['input'])})"
-        parts.append(f"{name}: {msg}" if loc else msg)
-    return "; ".join(parts)
-
-
-def parse_params(model: type[M], params: Mapping[str, Any], what: str = "") -> M:
-    """Validate transport parameters (strings) into a ``*Query`` model; ``BadRequest`` naming the bad field."""
-    try:
-        return model.model_validate(dict(params))
-    except ValidationError as exc:
-        raise BadRequest(f"{what}{validation_message(exc)}{accepted_parameters(model)}") from None
-
-
-def accepted_parameters(model: type[BaseModel]) -> str:
-    """The tail of a parameter error (both transports): `` (accepted parameters: a, b, c)``."""
-    return f" (accepted parameters: {', '.join(model.model_fields)})"
-
-
-def parse_body(model: type[M], body: bytes | str | None) -> M:
-    """Validate a JSON request body into a mutation model; ``BadRequest`` naming the bad field."""
-    if body is None or (isinstance(body, bytes | str) and not body.strip()):
-        raise BadRequest(f"a JSON body is required: {_example(model)}")
-    try:
-        return model.model_validate_json(body)
-    except ValidationError as exc:
-        raise BadRequest(f"{validation_message(exc, 'body')}; expected {_example(model)}") from None
-
-
-def _example(model: type[BaseModel]) -> str:
-    return "{" + ", ".join(f'"{k}": ...' for k in model.model_fields) + "}"
-
-
-_ID = TypeAdapter(Id)
-
-
-def check_id(value: Any, name: str) -> int:
-    """An id (place, frame, link) from a transport (a path chunk, an int): 1..2^53 or ``BadRequest`` naming
-    ``name``, with the same message FastAPI's path validation gives (one error model for both transports)."""
-    if isinstance(value, int) and not isinstance(value, bool) and 1 <= value <= MAX_ID:
-        return value
-    try:
-        return _ID.validate_python(value, strict=False)
-    except ValidationError as exc:
-        raise BadRequest(f"{name}: {validation_message(exc)}") from None
-
-
-def bearer_token(header: str | bytes | None) -> str | None:
-    """The token of an ``Authorization: Bearer <token>`` value (also the Zenoh query attachment)."""
-    if header is None:
-        return None
-    if isinstance(header, bytes):
-        header = header.decode("utf-8", "replace")
-    scheme, _, token = header.strip().partition(" ")
-    if scheme.lower() != "bearer" or not token.strip():
-        return None
-    return token.strip()
 
 
 # ----------------------------------------------------------------------------------------------- images
@@ -238,12 +119,15 @@ def to_png(image: np.ndarray) -> bytes:
 
 # ----------------------------------------------------------------------------------------------- settings
 def _setting(settings: Any, name: str, default: Any) -> Any:
-    """``settings`` may be the whole ``Settings`` (has ``.http``), an ``HttpSettings`` or None (duck-typed: the
-    api layer does not import the service layer)."""
+    """``settings`` may be the whole ``Settings`` (``.api`` then ``.http`` are searched), one section
+    (``ApiSettings`` / ``HttpSettings``) or None (duck-typed: the api layer does not import the service layer)."""
     if settings is None:
         return default
-    section = getattr(settings, "http", settings)
-    value = getattr(section, name, default)
+    value = None
+    for section in (getattr(settings, "api", None), getattr(settings, "http", None), settings):
+        if section is not None and getattr(section, name, None) is not None:
+            value = getattr(section, name)
+            break
     if value is not None and hasattr(value, "get_secret_value"):
         value = value.get_secret_value()
     return default if value is None else value
@@ -269,8 +153,10 @@ class MapQueries:
     """Every query and mutation of the map API (thread-safe: transports call it from worker threads).
 
     ``store``: a ``storage.MapStore``; ``mapper``: ``service.mapper.Mapper`` (or anything with its read-only
-    ``lookup(image=, frame_id=, k=)``), None: lookups answer 503; ``settings``: ``Settings`` / ``HttpSettings``
-    (``api_token``, ``max_lookup_image_bytes``, ``max_lookup_image_pixels``), None: defaults, mutations disabled.
+    ``lookup(image=, frame_id=, k=)``), None: lookups answer 503; ``settings``: ``Settings`` / ``HttpSettings`` /
+    ``ApiSettings`` (``api_token``, ``max_lookup_image_bytes``, ``max_lookup_image_pixels``, ``max_body_bytes``,
+    ``max_pending_queries``, ``max_pending_lookups``, ``busy_retry_after_s``, ``refusal_log_interval_s``),
+    None: defaults, mutations disabled.
     """
 
     def __init__(self, store, mapper=None, settings=None) -> None:
@@ -280,6 +166,13 @@ class MapQueries:
         self.api_token: str | None = _setting(settings, "api_token", None) or None
         self.max_image_bytes = int(_setting(settings, "max_lookup_image_bytes", DEFAULT_MAX_IMAGE_BYTES))
         self.max_image_pixels = int(_setting(settings, "max_lookup_image_pixels", DEFAULT_MAX_IMAGE_PIXELS))
+        self.max_body_bytes = int(_setting(settings, "max_body_bytes", DEFAULT_MAX_BODY_BYTES))
+        self.lookup_workers = int(_setting(settings, "lookup_workers", 2))
+        self.admission = Admission(
+            {"query": int(_setting(settings, "max_pending_queries", DEFAULT_MAX_PENDING["query"])),
+             "lookup": int(_setting(settings, "max_pending_lookups", DEFAULT_MAX_PENDING["lookup"]))},
+            retry_after_s=float(_setting(settings, "busy_retry_after_s", 1.0)),
+            log_interval_s=float(_setting(settings, "refusal_log_interval_s", 5.0)))
         self.patch_owner = str(getattr(mapper, "owner", None) or _setting(settings, "patch_owner", "default"))
         self._lock = threading.Lock()
         self._refreshed = -1e9
@@ -325,7 +218,8 @@ class MapQueries:
         s = self.store.stats()
         return ApiInfo(places=s["places"], frames=s["frames"], edges=s["edges"], robots=s["robots"],
                        mutations_enabled=bool(self.api_token), lookup_available=callable(self._lookup),
-                       max_lookup_image_bytes=self.max_image_bytes, errors=dict(sorted(self.counts.items())))
+                       max_lookup_image_bytes=self.max_image_bytes, max_body_bytes=self.max_body_bytes,
+                       errors=dict(sorted(self.counts.items())), pending=self.admission.pending_all())
 
     def list_places(self, q: PlacesQuery | None = None) -> PlaceList:
         q = q or PlacesQuery()

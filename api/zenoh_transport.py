@@ -1,9 +1,14 @@
 """The map query API over Zenoh: queryables under ``semslam/v1/map/**`` and ``semslam/v1/loop/lookup``.
 
-Each queryable has a bounded ``FifoChannel``; one pump thread per queryable moves queries from its channel to a
-shared bounded work queue served by ``workers`` threads (never work inside a Zenoh callback). Arguments are
+Load: each queryable has a ``FifoChannel``; one pump thread per queryable empties it without ever blocking: it
+takes an admission slot for the query (``MapQueries.admission``, shared with HTTP) and queues it for the workers
+(``workers`` threads for the map keys, ``lookup_workers`` for lookups), or, with no slot free, answers it at once
+with ``busy`` (503). So the channel never fills and never blocks the session's network thread (which would stall
+every subscriber and queryable of the daemon's session, frames included), and every query gets exactly one
+reply: at ``close()`` the queued ones are answered ``unavailable`` (shutting down). Nothing is done inside a
+Zenoh callback. Arguments are
 selector parameters (``;``-separated: ``semslam/v1/map/places?robot=r1;limit=10``), bodies are JSON (lookup: the
-JPEG / PNG bytes); a mutation's bearer token is the query's attachment (``Bearer <token>``). Replies are JSON
+JPEG / PNG / WebP bytes); a mutation's bearer token is the query's attachment (``Bearer <token>``). Replies are JSON
 (``application/json``), PNG or GraphML; errors are ``reply_err`` with an ``api.models.ErrorBody`` JSON body.
 
 Keys (see ``ROUTES``)::
@@ -37,7 +42,18 @@ import zenoh
 from pydantic import BaseModel
 
 from .models import GraphQuery, LabelUpdate, LinkCreate, LookupQuery, NoteUpdate, PathQuery, PlacesQuery
-from .query import ApiError, BadRequest, MapQueries, NotFound, bearer_token, check_id, parse_body, parse_params
+from .query import (
+    ApiError,
+    BadRequest,
+    MapQueries,
+    NotFound,
+    PayloadTooLarge,
+    Unavailable,
+    bearer_token,
+    check_id,
+    parse_body,
+    parse_params,
+)
 
 log = logging.getLogger(__name__)
 
@@ -86,22 +102,28 @@ def _json(model: BaseModel) -> Reply:
 
 
 class ZenohQueryServer:
-    """Serves ``MapQueries`` on a Zenoh session (the caller owns the session and closes it after ``close()``)."""
+    """Serves ``MapQueries`` on a Zenoh session (the caller owns the session and closes it after ``close()``).
+    ``workers`` answer the map keys, ``lookup_workers`` (default: the queries' setting, 2) the lookups."""
 
     def __init__(self, session: zenoh.Session, queries: MapQueries, workers: int = 4, *,
-                 channel_size: int = 64) -> None:
-        if workers < 1:
-            raise ValueError(f"workers must be >= 1, got {workers}")
+                 lookup_workers: int | None = None, channel_size: int = 256) -> None:
+        lookup_workers = int(lookup_workers or getattr(queries, "lookup_workers", 2))
+        if workers < 1 or lookup_workers < 1:
+            raise ValueError(f"workers and lookup_workers must be >= 1, got {workers}, {lookup_workers}")
         self.session = session
         self.queries = queries
-        self.workers = int(workers)
+        self.workers = {"query": int(workers), "lookup": lookup_workers}
         self.channel_size = int(channel_size)
-        self._work: queue.Queue = queue.Queue(maxsize=max(8, 4 * self.workers))
+        # unbounded queues, bounded by the admission: at most max_pending_* queries are ever in them
+        self._work: dict[str, queue.SimpleQueue] = {k: queue.SimpleQueue() for k in self.workers}
         self._queryables: list[Any] = []
+        self._pumps: list[threading.Thread] = []
         self._threads: list[threading.Thread] = []
         self._lock = threading.Lock()
+        self._closing = False
         self.served = 0
         self.errors = 0
+        self.refused: dict[str, int] = {"busy": 0, "unavailable": 0}
         self._started = False
 
     # ------------------------------------------------------------------ lifecycle
@@ -109,34 +131,50 @@ class ZenohQueryServer:
         if self._started:
             return self
         self._started = True
-        for key in (MAP_KEY, LOOKUP_KEY):
+        self._closing = False
+        for key, kind in ((MAP_KEY, "query"), (LOOKUP_KEY, "lookup")):
             qbl = self.session.declare_queryable(key, zenoh.handlers.FifoChannel(self.channel_size))
             self._queryables.append(qbl)
             # recv on the handler (not the queryable) so that undeclare() can close the channel under it
-            t = threading.Thread(target=self._pump, args=(qbl.handler, key), name=f"zenoh-api-pump[{key}]",
+            t = threading.Thread(target=self._pump, args=(qbl.handler, key, kind), name=f"zenoh-api-pump[{key}]",
                                  daemon=True)
             t.start()
-            self._threads.append(t)
-        for i in range(self.workers):
-            t = threading.Thread(target=self._worker, name=f"zenoh-api-worker-{i}", daemon=True)
-            t.start()
-            self._threads.append(t)
-        log.info("map query API on Zenoh: %s, %s (%d workers)", MAP_KEY, LOOKUP_KEY, self.workers)
+            self._pumps.append(t)
+        for kind, n in self.workers.items():
+            for i in range(n):
+                t = threading.Thread(target=self._worker, args=(kind,), name=f"zenoh-api-{kind}-{i}", daemon=True)
+                t.start()
+                self._threads.append(t)
+        log.info("map query API on Zenoh: %s, %s (%d query / %d lookup workers)", MAP_KEY, LOOKUP_KEY,
+                 self.workers["query"], self.workers["lookup"])
         return self
 
     def close(self, timeout: float = 5.0) -> None:
-        """Undeclare the queryables (closing their channels), let the workers finish, join the threads."""
+        """Stop taking queries and answer every one still waiting with 503 ``unavailable`` (shutting down); the
+        queries in the workers' hands are finished. Then join the threads."""
         if not self._started:
             return
         self._started = False
+        self._closing = True
         for qbl in self._queryables:
             try:
-                qbl.undeclare()
+                qbl.undeclare()  # closes the channel: the pump answers what is left in it, then ends
             except Exception as exc:  # noqa: BLE001 - session already closed
                 log.debug("undeclare: %s", exc)
         self._queryables.clear()
-        for _ in range(self.workers):
-            self._work.put(None)
+        for t in self._pumps:
+            t.join(timeout)
+        self._pumps.clear()
+        for kind, work in self._work.items():
+            while True:
+                try:
+                    q = work.get_nowait()
+                except queue.Empty:
+                    break
+                if q is not None:
+                    self._refuse(q, kind, self._shutting_down(), admitted=True)
+            for _ in range(self.workers[kind]):
+                work.put(None)
         for t in self._threads:
             t.join(timeout)
         self._threads.clear()
@@ -147,8 +185,19 @@ class ZenohQueryServer:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
+    @staticmethod
+    def _shutting_down() -> Unavailable:
+        return Unavailable("the map API is shutting down; retry on another daemon or after the restart")
+
+    def stats(self) -> dict[str, Any]:
+        """Counters for the daemon's stats: answered, failed, refused (busy / shutting down), in progress."""
+        with self._lock:
+            out = {"served": self.served, "errors": self.errors, "refused": dict(self.refused)}
+        return out | {"admission": self.queries.admission.snapshot()}
+
     # ------------------------------------------------------------------ threads
-    def _pump(self, handler, key: str) -> None:
+    def _pump(self, handler, key: str, kind: str) -> None:
+        """Empty the channel as fast as queries arrive: admit and queue, or refuse at once. Never blocks."""
         while True:
             try:
                 q = handler.recv()
@@ -157,11 +206,30 @@ class ZenohQueryServer:
             except Exception:  # noqa: BLE001
                 log.exception("zenoh query channel %s failed", key)
                 return
-            self._work.put(q)  # bounded: back-pressure into the FifoChannel
+            if self._closing:
+                self._refuse(q, kind, self._shutting_down())
+            elif self.queries.admission.try_enter(kind):
+                self._work[kind].put(q)
+            else:
+                self._refuse(q, kind, self.queries.admission.busy(kind))
 
-    def _worker(self) -> None:
+    def _refuse(self, q, kind: str, err: ApiError, *, admitted: bool = False) -> None:
+        try:
+            with q:
+                q.reply_err(err.body().model_dump_json().encode(), encoding=JSON)
+        except Exception as exc:  # noqa: BLE001 - the querier or the session is gone
+            log.debug("refusing a %s query failed: %r", kind, exc)
+        finally:
+            if admitted:
+                self.queries.admission.leave(kind)
+        self.queries.count(err.code)
+        with self._lock:
+            self.refused[err.code] = self.refused.get(err.code, 0) + 1
+
+    def _worker(self, kind: str) -> None:
+        work = self._work[kind]
         while True:
-            q = self._work.get()
+            q = work.get()
             if q is None:
                 return
             try:
@@ -169,6 +237,8 @@ class ZenohQueryServer:
                     self.handle(q)
             except Exception:  # noqa: BLE001 - one bad query never stops the server
                 log.exception("zenoh query failed")
+            finally:
+                self.queries.admission.leave(kind)
 
     # ------------------------------------------------------------------ one query
     def handle(self, q) -> None:
@@ -215,6 +285,9 @@ class ZenohQueryServer:
         token = bearer_token(attachment)
         if name in MUTATIONS:  # the token first, as over HTTP: a refused client learns nothing about its input
             self.queries.authorize(token)
+        cap = self.queries.max_body_bytes
+        if name != "lookup" and payload is not None and len(payload) > cap:
+            raise PayloadTooLarge(f"the request body is {len(payload)} bytes; the limit is {cap} bytes")
         pid = None
         if "id" in m.groupdict():
             pid = check_id(m.group("id"), "link_id" if name.startswith("link") else "place_id")

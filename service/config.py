@@ -232,6 +232,23 @@ class HttpSettings(_Section):
     max_lookup_image_pixels: int = Field(4096 * 4096, ge=64, description="largest lookup image (width x height)")
 
 
+class ApiSettings(_Section):
+    """Limits of the map query API on both transports (Zenoh and HTTP); what a refused client gets back is in the
+    query-API docs. The lookup image limits and the token are in ``[http]``."""
+
+    max_body_bytes: int = Field(64 * 1024, ge=256, le=16 * 1024 * 1024,
+                                description="largest request body except lookup images (mutation JSON); larger: 413 "
+                                "before the body is read")
+    max_pending_queries: int = Field(64, ge=1, le=100_000, description="map queries (not lookups) in progress or "
+                                     "waiting, both transports together; beyond: 503 busy at once")
+    max_pending_lookups: int = Field(8, ge=1, le=10_000, description="loop-closure lookups in progress or waiting; "
+                                     "beyond: 503 busy at once (each holds up to max_lookup_image_bytes)")
+    lookup_workers: int = Field(2, ge=1, le=64, description="threads answering Zenoh lookups (the map queries have "
+                                "daemon.query_workers)")
+    busy_retry_after_s: float = Field(1.0, gt=0.0, le=3600.0, description="Retry-After of a busy answer (s)")
+    refusal_log_interval_s: float = Field(5.0, gt=0.0, description="at most one busy log line per interval")
+
+
 class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="SEMSLAM_", env_nested_delimiter="__", extra="forbid")
 
@@ -240,6 +257,7 @@ class Settings(BaseSettings):
     storage: StorageSettings = Field(default_factory=StorageSettings)
     zenoh: ZenohSettings = Field(default_factory=ZenohSettings)
     http: HttpSettings = Field(default_factory=HttpSettings)
+    api: ApiSettings = Field(default_factory=ApiSettings)
     ingest: IngestSettings = Field(default_factory=IngestSettings)
     daemon: DaemonSettings = Field(default_factory=DaemonSettings)
 

@@ -9,8 +9,9 @@ Threads (none of them ever calls into Zenoh from a Zenoh callback; every subscri
 * the map API (``api.zenoh_transport.ZenohQueryServer`` with its own workers, ``api.http_transport.HttpServer``);
 * the main thread: waits for SIGTERM / SIGINT and logs the statistics every ``daemon.stats_log_interval_s``.
 
-Shutdown: undeclare the frame subscribers (no new frames), drop the queued frames (counted), let the workers
-finish the frame in hand, close the mapper (its commits are done), stop the API, close the session.
+Shutdown: undeclare the frame subscribers (no new frames), stop the map API (queries still waiting are answered
+503 ``unavailable``, those in hand finish), drop the queued frames (counted), let the workers finish the frame in
+hand, close the mapper (its commits are done), close the session.
 """
 
 from __future__ import annotations
@@ -156,6 +157,8 @@ class Daemon:
             try:
                 with query:
                     snap = self.stats.snapshot()
+                    if self._zenoh_api is not None:
+                        snap["api"] = self._zenoh_api.stats()
                     robot = dict(query.parameters).get("robot")
                     if robot:
                         snap["robots"] = {k: v for k, v in snap["robots"].items() if k == robot}
@@ -174,7 +177,8 @@ class Daemon:
         try:
             from api.zenoh_transport import ZenohQueryServer
 
-            self._zenoh_api = ZenohQueryServer(self.session, queries, workers=s.daemon.query_workers).start()
+            self._zenoh_api = ZenohQueryServer(self.session, queries, workers=s.daemon.query_workers,
+                                               lookup_workers=s.api.lookup_workers).start()
         except ImportError as exc:
             log.warning("Zenoh map API not available (%s)", exc)
         if s.http.enabled:
@@ -236,6 +240,10 @@ class Daemon:
             self.graph.stop()
         if self.receiver is not None:
             self.receiver.stop()
+        if self._http is not None:
+            self._http.stop()
+        if self._zenoh_api is not None:
+            self._zenoh_api.close()
         if self.queues is not None and not self.queues.stop(self.settings.daemon.shutdown_timeout_s):
             log.warning("a frame was still in processing after %.1f s", self.settings.daemon.shutdown_timeout_s)
         if self._own_processor and self.processor is not None and hasattr(self.processor, "close"):
@@ -243,10 +251,6 @@ class Daemon:
                 self.processor.close()
             except Exception:
                 log.exception("closing the mapper failed")
-        if self._http is not None:
-            self._http.stop()
-        if self._zenoh_api is not None:
-            self._zenoh_api.close()
         for obj in (*self._publishers.values(), self._stats_qbl, self._token):
             if obj is not None:
                 try:

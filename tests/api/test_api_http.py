@@ -48,7 +48,8 @@ def test_info(client, gen):
     body = r.json()
     assert body == {"api_version": "v1", "places": len(gen.places), "frames": len(gen.frames),
                     "edges": sum(len(v) for v in gen.edges.values()), "robots": 1, "mutations_enabled": True,
-                    "lookup_available": False, "max_lookup_image_bytes": 200_000, "errors": body["errors"]}
+                    "lookup_available": False, "max_lookup_image_bytes": 200_000, "max_body_bytes": 65536,
+                    "errors": body["errors"], "pending": {"query": 1, "lookup": 0}}  # itself
 
 
 def test_places_list_and_filters(client, gen):
