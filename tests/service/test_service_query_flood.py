@@ -87,7 +87,7 @@ def _stats(session) -> dict:
 
 
 def test_lookup_flood_is_answered_busy_and_frames_keep_flowing():
-    ep, store, proc, d = _daemon(0.02, max_pending_lookups=4)
+    ep, store, proc, d = _daemon(0.1, max_pending_lookups=4)
     before = rss_mb()
     try:
         with open_session(client_settings(ep)) as flood, open_session(client_settings(ep)) as robot:
