@@ -3,6 +3,8 @@ over HTTP and Zenoh, with the resident memory of the process unchanged."""
 
 from __future__ import annotations
 
+import time
+
 import pytest
 from fastapi.testclient import TestClient
 
@@ -65,3 +67,113 @@ def test_bomb_over_http_and_zenoh_without_token(ro_store, no_codec):
         assert q.counts["payload_too_large"] == 2 * len(BOMBS)
     finally:
         pair.close()
+
+
+# ----------------------------------------------------------------------------------------------- body limits
+def _raw(port: int, head: str, body: bytes = b"", timeout: float = 10.0) -> tuple[int, dict, bytes]:
+    """Send the request head (and the first body bytes only), read the response; (status, headers, body)."""
+    import socket
+
+    with socket.create_connection(("127.0.0.1", port), timeout=timeout) as s:
+        s.sendall(head.replace("\n", "\r\n").encode() + b"\r\n" + body)
+        data = b""
+        while b"\r\n\r\n" not in data:
+            chunk = s.recv(65536)
+            if not chunk:
+                break
+            data += chunk
+        head_raw, _, rest = data.partition(b"\r\n\r\n")
+        lines = head_raw.decode().split("\r\n")
+        headers = dict(line.split(": ", 1) for line in lines[1:])
+        n = int(headers.get("content-length", 0))
+        while len(rest) < n:
+            chunk = s.recv(65536)
+            if not chunk:
+                break
+            rest += chunk
+        return int(lines[0].split()[1]), headers, rest
+
+
+@pytest.fixture
+def http_server(rw_queries):
+    from api.http_transport import HttpServer
+
+    srv = HttpServer(rw_queries, Settings(port=0)).start()
+    yield srv
+    srv.stop()
+
+
+def test_oversized_body_without_token_is_refused_before_reading(http_server, rw_queries, gen):
+    """The issue's 200 MB label body without a token: 401 from the headers alone (the client sends 1 KiB of
+    the declared 200 MB), with a token: 413 from Content-Length; chunked: 413 once past the cap."""
+    import json
+
+    pid = gen.places[1]
+    before = rss_mb()
+    head = (f"PUT /api/v1/places/{pid}/label HTTP/1.1\nHost: x\nContent-Type: application/json\n"
+            f"Content-Length: 200000000\n")
+    status, _, body = _raw(http_server.port, head, b'{"label": "' + b"x" * 1000)
+    assert status == 401 and json.loads(body)["error"] == "unauthorized"
+    auth = "Authorization: Bearer s3cret-operator-token\n"
+    status, _, body = _raw(http_server.port, head + auth, b'{"label": "' + b"x" * 1000)
+    assert (status, json.loads(body)) == (413, {
+        "api_version": "v1", "status": 413, "error": "payload_too_large",
+        "message": "the request body is 200000000 bytes; the limit is 65536 bytes"})
+    chunked = (f"PUT /api/v1/places/{pid}/label HTTP/1.1\nHost: x\nContent-Type: application/json\n"
+               f"Transfer-Encoding: chunked\n{auth}")
+    piece = b"x" * 30000
+    chunks = b"".join(b"%x\r\n%s\r\n" % (len(piece), piece) for _ in range(4))  # 120 kB, no final chunk
+    status, _, body = _raw(http_server.port, chunked, chunks)
+    assert (status, json.loads(body)["message"]) == (413, "the request body is over 65536 bytes; the limit is "
+                                                          "65536 bytes")
+    # a GET with a body is held to the same cap; the lookup route to the image cap (200000 here)
+    status, _, _ = _raw(http_server.port, "GET /api/v1/places HTTP/1.1\nHost: x\nContent-Length: 100000\n")
+    assert status == 413
+    status, _, body = _raw(http_server.port, "POST /api/v1/lookup HTTP/1.1\nHost: x\nContent-Length: 300000\n")
+    assert status == 413 and json.loads(body)["message"] == ("the lookup image is 300000 bytes; the limit is "
+                                                              "200000 bytes")
+    assert rss_mb() - before < 50
+    assert rw_queries.store.get_place(pid).label is None
+    assert rw_queries.counts == {"unauthorized": 1, "payload_too_large": 4}
+
+
+def test_busy_over_http_with_retry_after(rw_store, gen):
+    """Lookups beyond ``max_pending_lookups`` are refused at once with 503 busy and Retry-After; map queries have
+    their own bound and are still served."""
+    import threading
+
+    import httpx
+
+    from api.http_transport import HttpServer
+
+    gate = threading.Event()
+
+    class BlockingMapper(RecordingMapper):
+        def lookup(self, image=None, frame_id=None, k=5):
+            gate.wait(20)
+            return super().lookup(image, frame_id, k)
+
+    class Limits(Settings):
+        max_pending_lookups = 1
+        busy_retry_after_s = 2.5
+
+    q = MapQueries(rw_store, BlockingMapper(), Limits(port=0))
+    srv = HttpServer(q, Limits(port=0)).start()
+    try:
+        first = threading.Thread(target=httpx.get, args=(f"{srv.url}/api/v1/lookup",),
+                                 kwargs={"params": {"frame_id": gen.frames[0]}, "timeout": 30})
+        first.start()
+        deadline = time.monotonic() + 10
+        while q.admission.pending("lookup") == 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        r = httpx.get(f"{srv.url}/api/v1/lookup", params={"frame_id": gen.frames[0]}, timeout=10)
+        assert r.status_code == 503 and r.headers["retry-after"] == "3"
+        assert r.json() == {"api_version": "v1", "status": 503, "error": "busy",
+                            "message": "too many lookups in progress (1); retry in 2.5 s"}
+        assert httpx.get(f"{srv.url}/api/v1/places", timeout=10).status_code == 200
+        gate.set()
+        first.join(30)
+        assert q.admission.pending("lookup") == 0 and q.counts["busy"] == 1
+    finally:
+        gate.set()
+        srv.stop()
