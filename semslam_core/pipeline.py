@@ -46,7 +46,7 @@ class CoreConfig:
     relationship_weight: float = 1.0
     min_cluster_size: int = 2
     # location resolver (location_resolver.py): "thesis" = the thesis' resolver, exactly; "category" = category
-    # difference + place model + hysteresis (docs/readme/20-pipeline.md, "Place segmentation", has the measurements)
+    # difference + place model + hysteresis (docs/concepts.md, "Place segmentation", has the measurements)
     resolver_mode: str = "thesis"
     category_weight: float = 1.0  # category mode: weight of the category-difference rule pair
     layout_weight: float = 0.0  # category mode: multiplies size/quadrant/relationship weights (0: layout ignored)

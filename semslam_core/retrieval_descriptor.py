@@ -7,7 +7,7 @@ Channels, each computed once per keyframe and stored as bytes:
   the ``words`` channel (bag of words, tf-idf in the index) and the geometric check's keypoints.
 - ``gradient``: a dense grid of gradient-orientation histograms (HOG-like: ``cells`` x ``bins``, each cell
   L2-normalised, then the whole vector), computed with OpenCV Sobel + numpy bincount. The only channel that
-  survives 64x32 summer-vs-winter frames (measured; see docs/readme/35-revisit.md).
+  survives 64x32 summer-vs-winter frames (measured; see docs/revisits.md).
 - ``layout``: the bag of ART categories with their spatial layout: one term per (category, 3x3 cell of the patch
   grid) plus one per category, i.e. the self-growing vocabulary of thesis 4.1.4 placed like the quadrants of
   Fig. 4.7.

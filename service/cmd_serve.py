@@ -1,4 +1,4 @@
-"""`semslam serve`: the long-running mapping daemon (see service/daemon.py and docs/readme/30-service.md)."""
+"""`semslam serve`: the long-running mapping daemon (see service/daemon.py and docs/daemon.md)."""
 
 from __future__ import annotations
 

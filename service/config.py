@@ -50,7 +50,7 @@ class CoreSettings(_Section):
 
 
 class RevisitSettings(_Section):
-    """Revisit (loop-closure) detection (docs/readme/35-revisit.md has the measurements behind the defaults).
+    """Revisit (loop-closure) detection (docs/revisits.md has the measurements behind the defaults).
     The keyframe sampling is ``storage.frame_sample_every``; revisit recall needs it at 1 (measured)."""
 
     enabled: bool = True
@@ -297,7 +297,7 @@ def load_settings(path: str | Path | None = None, **overrides: Any) -> Settings:
 
 def settings_reference() -> str:
     """Markdown tables of every settings section (field, type, default, description), from the models, so that the
-    README's configuration reference matches the code (docs/readme/30-service.md embeds this output)."""
+    configuration reference matches the code (docs/configuration.md embeds this output: scripts/build_docs.py)."""
     import json as _json
 
     def table(model: type[BaseModel], prefix: str) -> list[str]:

@@ -330,7 +330,7 @@ class Subscription:
 
 
 def ros2_subscription(t: Ros2TopicSettings) -> Subscription:
-    """The key expression and robot id for a configured ROS 2 topic (see docs/readme/30-service.md).
+    """The key expression and robot id for a configured ROS 2 topic (see docs/ingest.md).
 
     rmw_zenoh data keys are ``<domain>/<topic>/<DDS type>/<type hash>`` (any hash: ``*``); zenoh-bridge-ros2dds
     keys ``[<namespace>/]<topic>``. A ``{robot}`` name part becomes ``*`` and names the robot; else the robot id is

@@ -1,4 +1,4 @@
-"""Settings: zenoh config building, validation messages, and the README reference covering the service sections."""
+"""Settings: zenoh config building, validation messages, the configuration reference covering the sections."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from service.config import DaemonSettings, IngestSettings, Ros2TopicSettings, Ze
 from service.zenoh_session import build_config, client_settings, robot_of_frames_key
 from tests.conftest import REPO
 
-DOC = REPO / "docs" / "readme" / "30-service.md"
+DOC = REPO / "docs" / "configuration.md"
 
 
 def test_default_zenoh_config_listens_on_loopback_only():
