@@ -20,10 +20,38 @@ import sys
 #: Subcommands in the order ``semslam --help`` lists them.
 COMMANDS = ("serve", "replay", "run_sequence", "evaluate", "simulate", "export", "migrate", "demo")
 
+#: Our own loggers: INFO by default, DEBUG with -v. Every other library (faiss' loader, uvicorn, httpx...) logs
+#: warnings only, unless -vv.
+OWN_LOGGERS = ("semslam_core", "storage", "api", "service", "simulator", "semslam")
+
+
+def version() -> str:
+    """``semslam X.Y.Z (Python ..., eclipse-zenoh ...)`` from the installed distribution's metadata."""
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as dist_version
+
+    def v(name: str) -> str:
+        try:
+            return dist_version(name)
+        except PackageNotFoundError:
+            return "not installed"
+
+    return f"semslam {v('semslam')} (Python {sys.version.split()[0]}, eclipse-zenoh {v('eclipse-zenoh')})"
+
+
+def configure_logging(verbose: int) -> None:
+    """Default: our INFO and everyone's warnings; -v: our DEBUG; -vv: everything at DEBUG."""
+    fmt = "%(asctime)s %(levelname)s %(name)s: %(message)s"
+    logging.basicConfig(level=logging.DEBUG if verbose >= 2 else logging.WARNING, format=fmt)
+    for name in OWN_LOGGERS:
+        logging.getLogger(name).setLevel(logging.DEBUG if verbose >= 1 else logging.INFO)
+
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="semslam", description="Topological semantic mapping for mobile robots.")
-    parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
+    parser.add_argument("-v", "--verbose", action="count", default=0,
+                        help="more log output: -v semslam's debug lines, -vv every library's too")
+    parser.add_argument("--version", action="version", version=version())
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMANDS:
         try:
@@ -42,8 +70,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    level = logging.WARNING - 10 * min(args.verbose + 1, 2)
-    logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    configure_logging(args.verbose)
     if not getattr(args, "func", None):
         parser.print_help()
         return 2

@@ -2,8 +2,9 @@
 
 Generates a simulated robot tour, starts `semslam serve` as a child process (SQLite file in the work directory,
 Zenoh peer on loopback), replays the tour over Zenoh as a robot, waits until the daemon has processed it (polling
-the ``semslam/v1/stats`` query), prints a map summary and the web viewer's URL, then stops the daemon (or keeps
-serving with ``--keep-serving``). Child processes are terminated on every exit path, Ctrl-C included.
+the ``semslam/v1/stats`` query), prints a map summary, then stops the daemon (or keeps serving the web viewer
+and the Zenoh API with ``--keep-serving``, and prints the viewer's URL). Child processes are terminated on every
+exit path, Ctrl-C included.
 
 The Zenoh stats helpers here (``health_endpoints``, ``query_stats``) are also what the Docker health check uses.
 """
@@ -15,7 +16,7 @@ import contextlib
 import json
 from typing import Any
 
-HELP = "one-command demo: simulated robot -> Zenoh -> semslam serve; prints the map summary and viewer URL"
+HELP = "one-command demo: simulated robot -> Zenoh -> semslam serve; prints the map summary"
 
 STATS_KEY = "semslam/v1/stats"
 
@@ -341,7 +342,11 @@ def run(args: argparse.Namespace) -> int:
                 say("  map info      " + ", ".join(f"{k} {v}" for k, v in counts.items()))
         say(f"  ground truth  {len(truth['areas'])} areas, {len(truth['area_changes'])} area changes, "
             f"{truth['frames_with_revisit']} frames with a true revisit (see {work / 'tour'})")
-        say(f"  web viewer    http://127.0.0.1:{hport}/   (HTTP API http://127.0.0.1:{hport}/docs)")
+        if args.keep_serving:
+            say(f"  web viewer    http://127.0.0.1:{hport}/   (HTTP API http://127.0.0.1:{hport}/docs)")
+        else:  # the daemon stops with the demo: a URL here would lead nowhere
+            say(f"  web viewer    down: the daemon stops with the demo (--keep-serving keeps it up; or "
+                f"semslam serve -c {work / 'semslam.toml'})")
         say(f"  map database  {db}")
         if args.keep_serving:
             say(f"[demo] serving: open the viewer; Zenoh on {endpoint}; Ctrl-C to stop")

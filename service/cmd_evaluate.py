@@ -23,12 +23,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--place-threshold", type=float, default=None,
                         help="place threshold to draw on the similarity plot (e.g. 5.0 for the thesis resolver, "
                         "core.category_threshold for the category resolver; default: none)")
+    parser.add_argument("--restrict-truth", action="store_true",
+                        help="score only the truth rows whose frame and match are both in the results (e.g. after "
+                        "run-sequence --limit); default: truth beyond the results is an error")
     parser.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
 
 
 def run(args: argparse.Namespace) -> int:
     from service.evaluation import (
+        TruthMismatchError,
         best_candidates,
+        check_truth,
         load_results,
         load_truth,
         plot_pr,
@@ -45,7 +50,16 @@ def run(args: argparse.Namespace) -> int:
     if not results:
         print(f"semslam evaluate: {args.results}: no results", file=sys.stderr)
         return 2
-    frames, best, score = best_candidates(results)
+    try:
+        frames, best, score = best_candidates(results)
+    except (KeyError, TypeError, ValueError) as exc:
+        print(f"semslam evaluate: {args.results}: not run-sequence results ({exc!r})", file=sys.stderr)
+        return 2
+    try:
+        truth = check_truth(frames, truth, restrict=args.restrict_truth)
+    except TruthMismatchError as exc:  # nothing is scored and no plot is (over)written
+        print(f"semslam evaluate: {args.truth} does not match {args.results}: {exc}", file=sys.stderr)
+        return 2
     m = revisit_metrics(frames, best, score, truth)
     stem = Path(args.results)
     pr_path = Path(args.pr_plot) if args.pr_plot else stem.with_suffix(".pr.png")

@@ -24,7 +24,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--limit", type=int, default=None, help="publish at most N frames")
     parser.add_argument("--start-seq", type=int, default=0, help="sequence number of the first frame (default 0)")
     parser.add_argument("--wait", type=float, default=10.0,
-                        help="seconds to wait for a daemon subscribed to the frames (default 10)")
+                        help="seconds to wait for a daemon subscribed to the frames, at the start and whenever it "
+                        "goes away (default 10)")
+    parser.add_argument("--require-subscriber", action=argparse.BooleanOptionalAction, default=True,
+                        help="fail (exit 3) when no subscriber matches the frames' key for --wait seconds, at the "
+                        "start or later (Zenoh matching status; default on; --no-require-subscriber publishes anyway)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     ros = parser.add_argument_group("ROS 2", "publish as a ROS 2 robot would (sensor_msgs in CDR) instead")
     ros.add_argument("--ros2", metavar="TOPIC", help="ROS 2 topic, e.g. /robot1/camera/image_raw")
@@ -84,6 +88,22 @@ def ros2_payload(image, args: argparse.Namespace, message: str, seq: int, stamp:
     return payload, att
 
 
+class SubscriberLostError(RuntimeError):
+    """The daemon stopped matching the frames' key while frames were being published."""
+
+
+def wait_for_subscriber(pub, timeout_s: float) -> bool:
+    """True once a subscriber matches the publisher's key (Zenoh matching status), False after ``timeout_s``."""
+    import time
+
+    deadline = time.monotonic() + timeout_s
+    while not pub.matching_status.matching:
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.05)
+    return True
+
+
 def run(args: argparse.Namespace) -> int:
     import itertools
     import logging
@@ -124,11 +144,15 @@ def run(args: argparse.Namespace) -> int:
     encoding = zenoh.Encoding.APPLICATION_CDR if message else encodings[args.format]
     with open_session(client_settings(connect, settings.zenoh)) as session:
         pub = session.declare_publisher(key, encoding=encoding, congestion_control=zenoh.CongestionControl.BLOCK)
-        deadline = time.monotonic() + args.wait
-        while not pub.matching_status.matching and time.monotonic() < deadline:
-            time.sleep(0.05)
-        if not pub.matching_status.matching:
+        if not wait_for_subscriber(pub, args.wait):
+            if args.require_subscriber:
+                pub.undeclare()
+                print(f"semslam replay: no subscriber for {key} after {args.wait:g} s (is the daemon running and "
+                      f"connected to {', '.join(connect)}?); --no-require-subscriber publishes anyway", file=sys.stderr)
+                return 3
             log.warning("no subscriber for %s after %.0f s: publishing anyway", key, args.wait)
+        lost_since: float | None = None  # when the last matching subscriber went away
+        next_check = 0.0
         total = None if args.loop else (min(len(source), args.limit) if args.limit else len(source))
         bar = tqdm(total=total, unit="frame", disable=args.no_progress, desc=f"{args.robot}")
         passes = itertools.count() if args.loop else range(1)
@@ -151,6 +175,16 @@ def run(args: argparse.Namespace) -> int:
                     else:
                         payload, _enc, w, h, pf = encode_frame(image, args.format, args.quality)
                         att = pack_attachment(seq, stamp, w, h, pf, pose=info.pose)
+                    if args.require_subscriber and time.monotonic() >= next_check:
+                        next_check = time.monotonic() + 0.2
+                        if pub.matching_status.matching:
+                            lost_since = None
+                        elif lost_since is None:
+                            lost_since = time.monotonic()
+                            log.warning("the subscriber of %s went away: waiting up to %.0f s", key, args.wait)
+                        elif time.monotonic() - lost_since > args.wait:
+                            raise SubscriberLostError(
+                                f"no subscriber for {key} for {args.wait:g} s after {sent} frame(s)")
                     pub.put(payload, attachment=att)
                     seq += 1
                     sent += 1
@@ -159,6 +193,9 @@ def run(args: argparse.Namespace) -> int:
                     break
         except KeyboardInterrupt:
             log.info("interrupted")
+        except SubscriberLostError as exc:
+            print(f"semslam replay: {exc}; stopping", file=sys.stderr)
+            return 3
         finally:
             bar.close()
             time.sleep(0.5)  # let the last frames leave before the session closes

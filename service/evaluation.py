@@ -48,6 +48,43 @@ def load_results(path: str | Path) -> list[dict]:
     return out
 
 
+class TruthMismatchError(ValueError):
+    """The truth file does not describe the results' frames (a wrong file, or results of another sequence)."""
+
+
+def check_truth(frames: np.ndarray, truth: dict[int, set[int]], *, restrict: bool = False) -> dict[int, set[int]]:
+    """The truth to score ``frames`` against; ``TruthMismatchError`` when it cannot be theirs.
+
+    Refused: a negative index; a frame or match beyond the last result frame (unless ``restrict``, which keeps only
+    the rows whose frame and match are both among the results, e.g. after ``run-sequence --limit``); truth rows
+    but no truth frame among the results. An empty truth (a sequence without revisits) is accepted.
+    """
+    if not truth:
+        return truth
+    have = {int(f) for f in np.asarray(frames).tolist()}
+    last = max(have) if have else -1
+    rows = [(f, m) for f, ms in truth.items() for m in ms]
+    negative = [r for r in rows if r[0] < 0 or r[1] < 0]
+    if negative:
+        raise TruthMismatchError(f"negative frame index in the truth: frame,match {negative[0][0]},{negative[0][1]}")
+    if restrict:
+        kept: dict[int, set[int]] = {}
+        for f, m in rows:
+            if f in have and m in have:
+                kept.setdefault(f, set()).add(m)
+        truth = kept
+    else:
+        beyond = [r for r in rows if r[0] > last or r[1] > last]
+        if beyond:
+            raise TruthMismatchError(
+                f"{len(beyond)} of {len(rows)} truth rows name frames beyond the results' last frame {last} (e.g. "
+                f"frame,match {beyond[0][0]},{beyond[0][1]}): the truth of another sequence? (--restrict-truth "
+                "scores only the rows within the results, e.g. after run-sequence --limit)")
+    if not any(f in have for f in truth):
+        raise TruthMismatchError(f"no truth frame is among the {len(have)} result frames: nothing to score")
+    return truth
+
+
 def best_candidates(results: list[dict]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(frame, best candidate frame or -1, score or -inf) per result line."""
     frames = np.array([int(r["frame"]) for r in results], np.int64)

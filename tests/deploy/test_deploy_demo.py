@@ -84,7 +84,8 @@ def test_demo_runs_end_to_end_and_leaves_nothing(tmp_path):
     assert out.returncode == 0, out.stdout + out.stderr
     assert "map summary" in out.stdout
     assert "24 processed of 24 sent" in out.stdout
-    assert "web viewer    http://127.0.0.1:" in out.stdout
+    assert "web viewer    down: the daemon stops with the demo" in out.stdout  # no URL to a stopped daemon
+    assert "http://127.0.0.1:" not in out.stdout
     assert "ground truth  7 areas" in out.stdout
     assert (work / "tour" / "revisits.csv").is_file() and (work / "semslam.db").is_file()
     assert "stopped" in (work / "serve.log").read_text()  # the daemon shut down cleanly
