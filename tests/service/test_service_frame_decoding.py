@@ -184,7 +184,7 @@ def test_readme_publisher_example_matches_the_attachment_layout():
 
     from tests.conftest import REPO
 
-    doc = (REPO / "docs" / "readme" / "30-service.md").read_text()
+    doc = (REPO / "docs" / "ingest.md").read_text()
     assert 'struct.pack("<3sBQdIIB3x", b"SSF", 1, seq, time.time(), 0, 0, 0)' in doc
     assert struct.pack("<3sBQdIIB3x", b"SSF", 1, 42, 12.5, 0, 0, 0) == fd.pack_attachment(42, 12.5)
     conf = re.search(r"zenoh\.Config\.from_json5\('(.+?)'\s*\n\s*'(.+?)'\)", doc)
