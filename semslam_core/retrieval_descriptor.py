@@ -8,6 +8,12 @@ Channels, each computed once per keyframe and stored as bytes:
 - ``gradient``: a dense grid of gradient-orientation histograms (HOG-like: ``cells`` x ``bins``, each cell
   L2-normalised, then the whole vector), computed with OpenCV Sobel + numpy bincount. The only channel that
   survives 64x32 summer-vs-winter frames (measured; see docs/revisits.md).
+- ``hog``: the condition-robust channel: HOG-like regional gradient descriptors (CoHOG's regions with per-region
+  normalisation): the frame resized to ``hog_size`` (120x80), 12x12-pixel cells of 9 unsigned orientation bins,
+  overlapping 2x2-cell blocks each L2-Hys normalised (clip 0.2), the whole vector unit length. Stored as float16.
+  Per-block normalisation makes it invariant to the regional contrast that illumination and season change; the
+  index centres it on the map's mean vector (retrieval_index). Measured single-image nordland summer -> winter
+  R@1 0.58 (the ``gradient`` grid: 0.36, scikit-image's 64x48 HOG: 0.475; benchmarks/bench_lookup.py).
 - ``layout``: the bag of ART categories with their spatial layout: one term per (category, 3x3 cell of the patch
   grid) plus one per category, i.e. the self-growing vocabulary of thesis 4.1.4 placed like the quadrants of
   Fig. 4.7.
@@ -35,6 +41,18 @@ class FeatureConfig:
     gradient_cells: tuple[int, int] = (6, 8)  # (rows, cols): 8x8-pixel cells on 64x48
     gradient_bins: int = 6
     min_gradient_energy: float = 2.0  # mean gradient magnitude below this (near-black tunnel frames): no vector
+    # (width, height) the hog channel is computed on, and the cell side in pixels: 10x6 cells, 9x5 blocks, 1620-d
+    # (measured against 128x96 / 8 px, 5940-d: nordland R@1 0.58 vs 0.60, corridor 0.57 vs 0.49)
+    hog_size: tuple[int, int] = (120, 80)
+    hog_cell: int = 12
+    hog_bins: int = 9  # unsigned orientation bins
+    hog_clip: float = 0.2  # L2-Hys clipping of the normalised blocks
+
+    @property
+    def hog_dim(self) -> int:
+        by = self.hog_size[1] // self.hog_cell - 1
+        bx = self.hog_size[0] // self.hog_cell - 1
+        return by * bx * 4 * self.hog_bins
 
 
 @dataclass
@@ -94,6 +112,9 @@ class FeatureExtractor:
     def gradient(self, image: np.ndarray) -> np.ndarray | None:
         return gradient_grid(image, self.config)
 
+    def hog(self, image: np.ndarray) -> np.ndarray | None:
+        return hog_blocks(image, self.config)
+
 
 def gradient_grid(image: np.ndarray, config: FeatureConfig | None = None) -> np.ndarray | None:
     """HOG-like descriptor: unsigned orientation histograms (magnitude-weighted) over a cell grid, each cell
@@ -116,6 +137,35 @@ def gradient_grid(image: np.ndarray, config: FeatureConfig | None = None) -> np.
     h = h.reshape(cy * cx, c.gradient_bins)
     h /= np.linalg.norm(h, axis=1, keepdims=True) + 1e-6
     v = h.ravel().astype(np.float32)
+    return v / np.float32(np.linalg.norm(v) + 1e-9)
+
+
+def hog_blocks(image: np.ndarray, config: FeatureConfig | None = None) -> np.ndarray | None:
+    """Dalal-Triggs HOG of the whole frame (the definition of scikit-image's ``hog``, its test oracle): central
+    differences, unsigned orientation hard-binned into ``hog_bins``, magnitude-weighted cell histograms, 2x2-cell
+    blocks (stride one cell) L2-Hys normalised, then the whole vector unit length. ``None`` for a flat frame."""
+    c = config or FeatureConfig()
+    g = cv2.resize(grey_uint8(image), c.hog_size, interpolation=cv2.INTER_LINEAR).astype(np.float32)
+    gx = np.zeros_like(g)
+    gy = np.zeros_like(g)
+    gx[:, 1:-1] = g[:, 2:] - g[:, :-2]
+    gy[1:-1, :] = g[2:, :] - g[:-2, :]
+    mag = np.hypot(gx, gy)
+    # flat (near-black tunnel) frames: the same energy floor as the gradient grid, at this resolution
+    if float(mag.mean()) < 2.0 * c.min_gradient_energy * c.gradient_size[0] / c.hog_size[0]:
+        return None
+    ang = np.rad2deg(np.arctan2(gy, gx)) % 180.0
+    b = np.minimum((ang * (c.hog_bins / 180.0)).astype(np.int64), c.hog_bins - 1)
+    cy, cx = c.hog_size[1] // c.hog_cell, c.hog_size[0] // c.hog_cell
+    H, W = cy * c.hog_cell, cx * c.hog_cell
+    cell = (np.arange(H) // c.hog_cell)[:, None] * cx + (np.arange(W) // c.hog_cell)[None, :]
+    h = np.bincount((cell * c.hog_bins + b[:H, :W]).ravel(), weights=mag[:H, :W].ravel(),
+                    minlength=cy * cx * c.hog_bins).reshape(cy, cx, c.hog_bins)
+    blocks = np.concatenate([h[:-1, :-1], h[:-1, 1:], h[1:, :-1], h[1:, 1:]], axis=2)
+    blocks /= np.sqrt((blocks * blocks).sum(axis=2, keepdims=True) + 1e-10)
+    np.minimum(blocks, c.hog_clip, out=blocks)
+    blocks /= np.sqrt((blocks * blocks).sum(axis=2, keepdims=True) + 1e-10)
+    v = blocks.ravel().astype(np.float32)
     return v / np.float32(np.linalg.norm(v) + 1e-9)
 
 
@@ -146,3 +196,12 @@ def dense_to_bytes(v: np.ndarray | None) -> bytes:
 
 def dense_from_bytes(data: bytes) -> np.ndarray | None:
     return np.frombuffer(data, np.float32).copy() if data else None
+
+
+def half_to_bytes(v: np.ndarray | None) -> bytes:
+    """A unit vector as float16 (the hog channel: half the bytes, cosine error ~1e-4)."""
+    return b"" if v is None else np.ascontiguousarray(v, np.float16).tobytes()
+
+
+def half_from_bytes(data: bytes) -> np.ndarray | None:
+    return np.frombuffer(data, np.float16).astype(np.float32) if data else None

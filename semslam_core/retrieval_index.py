@@ -9,6 +9,14 @@ the distribution of the query's similarities over the stored rows (RTAB-Map's li
 the fusion needs no per-dataset scale: ``fused = sum_c w_c * z_c`` over the channels present in the query (a
 weighted sum: measured better than the mean on both benchmark sets, because a channel that carries nothing on a
 dataset then does not halve the others).
+
+A sparse channel's scores are zero-inflated (most rows share no term with the query), so z-scores against all rows
+made a handful of chance word matches look like 8-sigma evidence (nordland summer -> winter: visual words right
+for 2 % of the single-image lookups yet outvoting the gradient channels). With ``sparse_stats="shared"`` (the
+lookup / localization weights) its statistics are taken over the rows that share a term with the query, and a row
+that shares none has z = 0 (no evidence either way). The ``hog`` channel is centred on the map's mean vector
+before the cosine (the component every frame of the map shares, e.g. its season, is removed; nordland R@1 0.56 ->
+0.60 for it alone). Figures: docs/revisits.md.
 """
 
 from __future__ import annotations
@@ -141,8 +149,12 @@ class DenseChannel:
     """Unit vectors; rows without a vector are zero. Exact numpy inner products up to ``exact_limit`` rows,
     then a faiss HNSW graph (inner product) over the rows, kept up to date incrementally."""
 
-    def __init__(self, dim: int, exact_limit: int = 20_000, hnsw_m: int = 16, ef_search: int = 96):
+    def __init__(self, dim: int, exact_limit: int = 20_000, hnsw_m: int = 16, ef_search: int = 96,
+                 centred: bool = False):
         self.dim = dim
+        self.centred = centred  # scores are cosines of (x - mean) and (q - mean), mean over the valid rows
+        self._sum = np.zeros(dim, np.float64)
+        self._count = 0
         self.exact_limit = exact_limit
         self.hnsw_m = hnsw_m
         self.ef_search = ef_search
@@ -172,6 +184,8 @@ class DenseChannel:
                 raise ValueError(f"dense vector has {v.shape[0]} values, channel dim is {self.dim}")
             self._x[self.n] = v
             self._valid[self.n] = True
+            self._sum += v
+            self._count += 1
         row = self.n
         self.n += 1
         if self._hnsw is not None or self.n > self.exact_limit:
@@ -192,6 +206,8 @@ class DenseChannel:
             if v is not None:
                 self._x[self.n + i] = np.asarray(v, np.float32).reshape(self.dim)
                 self._valid[self.n + i] = True
+        self._sum += self._x[self.n : need].sum(axis=0, dtype=np.float64)
+        self._count += int(self._valid[self.n : need].sum())
         self.n = need
         if self._hnsw is not None or self.n > self.exact_limit:
             self._sync_hnsw()
@@ -205,8 +221,33 @@ class DenseChannel:
             self._hnsw.add(self._x[self._hnsw_rows : self.n])
             self._hnsw_rows = self.n
 
+    @property
+    def mean(self) -> np.ndarray | None:
+        return (self._sum / self._count).astype(np.float32) if self.centred and self._count > 1 else None
+
     def row_scores(self, q: np.ndarray, rows: np.ndarray) -> np.ndarray:
-        return self._x[rows] @ q
+        mu = self.mean
+        if mu is None:
+            return self._x[rows] @ q
+        return self._centred(q, self._x[rows], mu)
+
+    @staticmethod
+    def _centred(q: np.ndarray, x: np.ndarray, mu: np.ndarray) -> np.ndarray:
+        """cos(x - mu, q - mu) for unit rows x, from x @ [q, mu] (one pass over the rows, no centred copy)."""
+        xq_xm = x @ np.stack([q, mu], axis=1)
+        mm = float(mu @ mu)
+        num = xq_xm[:, 0] - float(q @ mu) - xq_xm[:, 1] + mm
+        xn = np.sqrt(np.maximum(1.0 - 2.0 * xq_xm[:, 1] + mm, 1e-12))
+        qn = float(np.linalg.norm(q - mu)) + 1e-9
+        return (num / (xn * qn)).astype(np.float32)
+
+    def all_scores(self, q: np.ndarray) -> np.ndarray | None:
+        """Scores of every row (invalid rows: -inf) when the channel is exact (below ``exact_limit``), else None."""
+        if self._hnsw is not None or self.n > self.exact_limit:
+            return None
+        s = self.row_scores(q, slice(0, self.n))
+        s[~self._valid[: self.n]] = -np.inf
+        return s
 
     def top(self, q: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray | None]:
         """(top-k rows, None): exact (faiss flat inner product, one thread) below ``exact_limit`` rows, HNSW
@@ -229,6 +270,8 @@ class ChannelWeights:
     words: float = 1.0
     gradient: float = 2.0
     layout: float = 0.5
+    hog: float = 0.0
+    sparse_stats: str = "all"  # "shared": z over the rows sharing a term; "all": over every allowed row
     normalise: bool = False  # True: fused = weighted mean of the channels' z-scores (default: weighted sum)
 
 
@@ -239,6 +282,7 @@ class Query:
     words: np.ndarray | None = None  # visual word ids
     gradient: np.ndarray | None = None  # unit vector
     layout: np.ndarray | None = None  # ART layout terms
+    hog: np.ndarray | None = None  # unit vector (the condition-robust channel)
 
 
 @dataclass
@@ -255,11 +299,12 @@ class RetrievalIndex:
     SPARSE = ("words", "layout")
 
     def __init__(self, gradient_dim: int, weights: ChannelWeights | None = None, exact_limit: int = 20_000,
-                 stats_sample: int = 1024, seed: int = 0):
+                 stats_sample: int = 1024, seed: int = 0, hog_dim: int | None = None):
         self.weights = weights or ChannelWeights()
         self.words = SparseChannel()
         self.layout = SparseChannel()
         self.gradient = DenseChannel(gradient_dim, exact_limit=exact_limit)
+        self.hog = DenseChannel(hog_dim, exact_limit=exact_limit, centred=True) if hog_dim else None
         self.stats_sample = stats_sample
         self._rng = np.random.default_rng(seed)
         self.n = 0
@@ -281,6 +326,8 @@ class RetrievalIndex:
         self.words.add(query.words if query.words is not None else np.zeros(0, np.int64))
         self.layout.add(query.layout if query.layout is not None else np.zeros(0, np.int64))
         self.gradient.add(query.gradient)
+        if self.hog is not None:
+            self.hog.add(query.hog)
         return self._add_meta(robot_id, seq)
 
     def bulk_add(self, robots: list[str], seqs: list[int], queries: list[Query]) -> None:
@@ -289,6 +336,8 @@ class RetrievalIndex:
         self.words.bulk_add([q.words if q.words is not None else empty for q in queries])
         self.layout.bulk_add([q.layout if q.layout is not None else empty for q in queries])
         self.gradient.bulk_add([q.gradient for q in queries])
+        if self.hog is not None:
+            self.hog.bulk_add([q.hog for q in queries])
         for robot_id, seq in zip(robots, seqs, strict=True):
             self._add_meta(robot_id, seq)
 
@@ -348,13 +397,45 @@ class RetrievalIndex:
         mean = total / n
         return mean, float(np.sqrt(max(sq / n - mean * mean, 0.0))) + 1e-6
 
-    def query(self, q: Query, allowed: np.ndarray, k: int = 20, extra_rows: np.ndarray | None = None) -> Retrieved:
+    @staticmethod
+    def _shared_stats(s: np.ndarray, allowed: np.ndarray) -> tuple[float, float]:
+        """Mean and standard deviation over the allowed rows that share a term with the query (score > 0)."""
+        v = s[allowed & (s > 0)]
+        if len(v) < 2:
+            return 0.0, 1.0
+        return float(v.mean()), float(v.std()) + 1e-6
+
+    def _dense(self, name: str, ch: DenseChannel, qv: np.ndarray, allowed: np.ndarray, k: int, n_ex: int):
+        """(top-k allowed rows, mean, std) of a dense channel: exact scores of every row below the channel's
+        ``exact_limit``, else its HNSW graph and a sample of rows for the statistics."""
+        full = ch.all_scores(qv)
+        valid = ch.valid & allowed
+        if full is not None:
+            if not valid.any():
+                return np.zeros(0, np.int64), 0.0, 1.0
+            m, sd = self._stats(full, valid)
+            s = np.where(valid, full, -np.inf)
+            kk = min(k, int(valid.sum()))
+            return np.argpartition(-s, kk - 1)[:kk], m, sd
+        extra = 4 if ch.centred else 1  # the graph ranks uncentred cosines: rerank a wider set
+        top, _ = ch.top(qv, extra * k + n_ex)
+        top = top[allowed[top]]
+        if ch.centred and len(top):
+            top = top[np.argsort(-ch.row_scores(qv, top), kind="stable")]
+        pool = np.flatnonzero(valid)
+        if len(pool) > self.stats_sample:
+            pool = self._rng.choice(pool, self.stats_sample, replace=False)
+        m, sd = self._stats(ch.row_scores(qv, pool), np.ones(len(pool), bool))
+        return top[:k], m, sd
+
+    def query(self, q: Query, allowed: np.ndarray, k: int = 20, extra_rows: np.ndarray | None = None,
+              weights: ChannelWeights | None = None) -> Retrieved:
         """Top ``k`` allowed rows of each channel, their union (+ ``extra_rows``) scored by every channel and
-        fused. Channels the query lacks are left out of the fusion."""
+        fused (``weights``: instead of the index's own). Channels the query lacks are left out of the fusion."""
         empty = Retrieved(np.zeros(0, np.int64), np.zeros(0, np.float32))
         if self.n == 0 or not allowed.any():
             return empty
-        w = self.weights
+        w = weights or self.weights
         excluded = np.flatnonzero(~allowed)
         n_allowed = self.n - len(excluded)
         per: dict[str, tuple[np.ndarray | None, float, float, float]] = {}  # name -> (all scores, mean, std, w)
@@ -366,27 +447,21 @@ class RetrievalIndex:
             s = ch.scores(terms)
             if s is None:
                 continue
-            m, sd = self._stats(s, allowed, excluded)
+            m, sd = self._shared_stats(s, allowed) if w.sparse_stats == "shared" else \
+                self._stats(s, allowed, excluded)
             s[excluded] = -np.inf
             kk = min(k, n_allowed)
             cand.append(np.argpartition(-s, kk - 1)[:kk])
             per[name] = (s, m, sd, weight)
-        if q.gradient is not None and w.gradient > 0:
-            gq = np.asarray(q.gradient, np.float32)
-            n_ex = int((~allowed).sum())
-            top, s = self.gradient.top(gq, k + n_ex)
-            top = top[allowed[top]][:k]
+        dense = {"gradient": (self.gradient, q.gradient, w.gradient)}
+        if self.hog is not None:
+            dense["hog"] = (self.hog, q.hog, w.hog)
+        for name, (ch, vec, weight) in dense.items():
+            if vec is None or weight <= 0:
+                continue
+            top, m, sd = self._dense(name, ch, np.asarray(vec, np.float32), allowed, k, len(excluded))
             cand.append(top)
-            valid = self.gradient.valid & allowed
-            if s is None:
-                pool = np.flatnonzero(valid)
-                if len(pool) > self.stats_sample:
-                    pool = self._rng.choice(pool, self.stats_sample, replace=False)
-                sample = self.gradient.row_scores(gq, pool)
-                m, sd = self._stats(sample, np.ones(len(sample), bool))
-            else:
-                m, sd = self._stats(s, valid)
-            per["gradient"] = (None, m, sd, w.gradient)
+            per[name] = (None, m, sd, weight)
         if extra_rows is not None and len(extra_rows):
             er = np.asarray(extra_rows, np.int64)
             cand.append(er[(er >= 0) & (er < self.n)][allowed[er[(er >= 0) & (er < self.n)]]])
@@ -399,11 +474,14 @@ class RetrievalIndex:
         total = 0.0
         zs: dict[str, np.ndarray] = {}
         for name, (s, m, sd, weight) in per.items():
-            if name == "gradient":
-                vals = self.gradient.row_scores(np.asarray(q.gradient, np.float32), rows)
-                z = np.where(self.gradient.valid[rows], (vals - m) / sd, 0.0)
+            if s is None:
+                ch, vec, _ = dense[name]
+                vals = ch.row_scores(np.asarray(vec, np.float32), rows)
+                z = np.where(ch.valid[rows], (vals - m) / sd, 0.0)
             else:
-                z = (s[rows] - m) / sd
+                v = s[rows]
+                # sharing no term: no evidence
+                z = np.where(v > 0, (v - m) / sd, 0.0) if w.sparse_stats == "shared" else (v - m) / sd
             z = np.asarray(z, np.float32)
             zs[name] = z
             fused += weight * z

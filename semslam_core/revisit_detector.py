@@ -1,7 +1,7 @@
 """Revisit (loop-closure) detection for keyframes: retrieval -> verification -> temporal filter (beyond the thesis).
 
     frame -> ORB features -> visual words (incremental vocabulary)      retrieval_descriptor, visual_vocabulary
-          -> gradient grid; ART category layout (from the pipeline)    retrieval_descriptor
+          -> gradient grid; hog blocks; ART category layout            retrieval_descriptor
     retrieval index: top-k per channel, fused z-scores                 retrieval_index
     top ``verify_top`` candidates: RANSAC inliers (+ FIS similarity)   verification
     per-robot temporal filter over keyframe hypotheses                 place_recognition
@@ -32,7 +32,12 @@ class RevisitConfig:
     features: FeatureConfig = field(default_factory=FeatureConfig)
     geometry: GeometryConfig = field(default_factory=GeometryConfig)
     filter: FilterConfig = field(default_factory=FilterConfig)
-    weights: ChannelWeights = field(default_factory=ChannelWeights)
+    weights: ChannelWeights = field(default_factory=ChannelWeights)  # revisit detection along a route
+    # single-image lookups and localization on a saved map (appearance may have changed since it was mapped):
+    # the condition-robust hog channel, sparse channels normalised over the rows that share a term (measured,
+    # docs/revisits.md)
+    lookup_weights: ChannelWeights = field(
+        default_factory=lambda: ChannelWeights(words=1.0, gradient=1.0, layout=0.0, hog=3.0, sparse_stats="shared"))
     new_word_distance: int = 40
     max_words: int = 20_000
     recent_window: int = 20  # frames of the same robot that are never candidates
@@ -53,9 +58,10 @@ class KeyframeVectors:
     gradient: np.ndarray | None
     layout: np.ndarray | None
     descriptor: SemanticDescriptor | None = None
+    hog: np.ndarray | None = None  # condition-robust regional gradient channel (retrieval_descriptor.hog_blocks)
 
     def query(self) -> Query:
-        return Query(self.words if len(self.words) else None, self.gradient, self.layout)
+        return Query(self.words if len(self.words) else None, self.gradient, self.layout, self.hog)
 
 
 @dataclass
@@ -82,7 +88,7 @@ class RevisitDetector:
         self.vocabulary = vocabulary or VisualVocabulary(c.new_word_distance, c.max_words)
         cells = c.features.gradient_cells
         self.index = RetrievalIndex(cells[0] * cells[1] * c.features.gradient_bins, c.weights,
-                                    exact_limit=c.exact_limit)
+                                    exact_limit=c.exact_limit, hog_dim=c.features.hog_dim)
         self.verifier = GeometricVerifier(c.geometry)
         self.fis = fis or SimilarityFIS()
         self.loader = loader
@@ -100,18 +106,19 @@ class RevisitDetector:
                  descriptor: SemanticDescriptor | None = None, learn: bool = True) -> KeyframeVectors:
         """Retrieval vectors of a frame. ``learn``: new visual words may be created (keyframes only)."""
         return self.vectors(self.extractor.features(image), self.extractor.gradient(image), category_grid,
-                            descriptor, learn=learn)
+                            descriptor, learn=learn, hog=self.extractor.hog(image))
 
     def vectors(self, feats: Features, gradient: np.ndarray | None, category_grid: np.ndarray | None = None,
                 descriptor: SemanticDescriptor | None = None, learn: bool = True,
-                nearest: tuple[np.ndarray, np.ndarray, int] | None = None) -> KeyframeVectors:
+                nearest: tuple[np.ndarray, np.ndarray, int] | None = None,
+                hog: np.ndarray | None = None) -> KeyframeVectors:
         """``describe`` from features computed elsewhere (e.g. by a caller's own ``FeatureExtractor``, outside a
         lock): only the vocabulary step touches shared state; ``nearest``: ``vocabulary.snapshot_nearest`` of the
         features' descriptors, computed outside the lock too."""
         words = (self.vocabulary.quantize(feats.descriptors, learn=learn, prior=nearest) if len(feats)
                  else np.zeros(0, np.int64))
         layout = layout_terms(category_grid) if category_grid is not None else None
-        return KeyframeVectors(feats, words, gradient, layout, descriptor)
+        return KeyframeVectors(feats, words, gradient, layout, descriptor, hog)
 
     # ---- index
     def add(self, robot_id: str, seq: int, key: int, vectors: KeyframeVectors) -> int:
@@ -159,10 +166,10 @@ class RevisitDetector:
 
     # ---- scoring
     def _score(self, vectors: KeyframeVectors, allowed: np.ndarray, extra_rows: np.ndarray | None,
-               verify_top: int | None = None):
+               verify_top: int | None = None, weights: ChannelWeights | None = None):
         c = self.config
         verify_top = c.verify_top if verify_top is None else min(int(verify_top), c.verify_top)
-        got = self.index.query(vectors.query(), allowed, k=c.retrieve_k, extra_rows=extra_rows)
+        got = self.index.query(vectors.query(), allowed, k=c.retrieve_k, extra_rows=extra_rows, weights=weights)
         rows, fused = got.rows, got.fused.astype(np.float64)
         inl = np.zeros(len(rows), np.int64)
         sem = np.full(len(rows), np.nan)
@@ -207,10 +214,27 @@ class RevisitDetector:
         allowed = self.index.allowed(None, None, 0)
         if exclude_key is not None and exclude_key in self._row_of:
             allowed[self._row_of[exclude_key]] = False
-        rows, fused, inl, sem, e = self._score(vectors, allowed, None, verify_top)
+        rows, fused, inl, sem, e = self._score(vectors, allowed, None, verify_top, self.config.lookup_weights)
         if len(rows) == 0:
             return Detection([], None)
         return self._pack(rows, e, fused, inl, sem, k)
+
+    def localize(self, robot_id: str, seq: int, vectors: KeyframeVectors, k: int = 5) -> Detection:
+        """A robot's frame against the saved map (localization mode): every stored keyframe is a candidate (the
+        robot adds none), the lookup channel weights, and the robot's own temporal filter, so a robot driving along
+        a mapped route accumulates evidence over its recent frames (SeqSLAM-like: the hypothesis must advance as
+        the robot does). Nothing is learned or stored; the filter is separate from ``detect``'s."""
+        c = self.config
+        filt = self._filters.setdefault(f"localize:{robot_id}", TemporalFilter(c.filter))
+        allowed = self.index.allowed(None, None, 0)
+        extra = [self.index.row_at(code, rank) for code, rank in filt.predicted()]
+        extra_rows = np.array([r for r in extra if r is not None], np.int64)
+        rows, fused, inl, sem, e = self._score(vectors, allowed, extra_rows, None, c.lookup_weights)
+        if len(rows) == 0:
+            filt.reset()
+            return Detection([], None)
+        h = filt.update(rows, self.index.robot_of(rows), self.index.rank_of(rows), self.index.seq_of(rows), e, seq)
+        return self._pack(rows, h, fused, inl, sem, k)
 
     def _pack(self, rows, h, fused, inl, sem, k) -> Detection:
         order = np.argsort(-h, kind="stable")[:k]

@@ -67,6 +67,14 @@ class RevisitSettings(_Section):
     words_weight: float = Field(1.0, ge=0.0, description="fusion weight of the visual-word channel")
     gradient_weight: float = Field(2.0, ge=0.0, description="fusion weight of the gradient-grid channel")
     layout_weight: float = Field(0.5, ge=0.0, description="fusion weight of the ART category layout channel")
+    hog_weight: float = Field(0.0, ge=0.0, description="fusion weight of the condition-robust hog channel "
+                              "(regional gradient blocks, centred on the map mean) in revisit detection along a "
+                              "route (0: on the corridor it matched the same traversal's look-alikes, measured)")
+    lookup_words_weight: float = Field(1.0, ge=0.0, description="lookups / localization: visual-word weight")
+    lookup_gradient_weight: float = Field(1.0, ge=0.0, description="lookups / localization: gradient-grid weight")
+    lookup_layout_weight: float = Field(0.0, ge=0.0, description="lookups / localization: ART layout weight")
+    lookup_hog_weight: float = Field(3.0, ge=0.0, description="lookups / localization: hog channel weight (single "
+                                     "images under appearance change: nordland summer -> winter, measured)")
     semantic_weight: float = Field(0.0, ge=0.0, description="evidence weight of the thesis FIS similarity")
     ransac_threshold: float = Field(1.0, gt=0.0, description="RANSAC reprojection threshold (original pixels)")
     geometric_model: str = Field("fundamental", pattern="^(fundamental|homography)$")

@@ -47,6 +47,8 @@ from semslam_core.retrieval_descriptor import (
     Features,
     dense_from_bytes,
     dense_to_bytes,
+    half_from_bytes,
+    half_to_bytes,
     terms_from_bytes,
     terms_to_bytes,
 )
@@ -60,6 +62,7 @@ log = logging.getLogger(__name__)
 
 #: retrieval vector channels stored per keyframe (FrameRecord.vectors)
 CH_ORB, CH_WORDS, CH_GRADIENT, CH_LAYOUT, CH_META = "orb", "words", "gradient", "layout", "meta"
+CH_HOG = "hog"  # float16; maps made before this channel have none: it is then absent from their rows' fusion
 VOCABULARY_SUFFIX = ":orb-vocabulary"
 
 
@@ -108,6 +111,7 @@ class _Prepared:
     signatures: np.ndarray  # patch signatures (thesis 3.1.1)
     features: Features  # ORB keypoints
     gradient: np.ndarray | None  # gradient-grid retrieval vector
+    hog: np.ndarray | None  # condition-robust regional gradient vector
     thumbnail: bytes | None
     nearest: tuple | None  # VisualVocabulary.snapshot_nearest of the ORB descriptors
     ms: float  # time spent
@@ -143,7 +147,9 @@ def revisit_config(settings) -> RevisitConfig:
         geometry=GeometryConfig(model=r.geometric_model, ransac_threshold=r.ransac_threshold),
         filter=FilterConfig(gamma=r.gamma, max_step=r.max_step, threshold=r.threshold,
                             step_weights=_step_weights(r.max_step, base.filter.step_weights)),
-        weights=ChannelWeights(r.words_weight, r.gradient_weight, r.layout_weight),
+        weights=ChannelWeights(r.words_weight, r.gradient_weight, r.layout_weight, r.hog_weight),
+        lookup_weights=ChannelWeights(r.lookup_words_weight, r.lookup_gradient_weight, r.lookup_layout_weight,
+                                      r.lookup_hog_weight, sparse_stats="shared"),
         new_word_distance=r.new_word_distance, max_words=r.max_words, recent_window=r.recent_window,
         retrieve_k=r.retrieve_k, verify_top=r.verify_top, semantic_weight=r.semantic_weight,
         cache_size=r.cache_size, stationary_similarity=r.stationary_similarity)
@@ -199,7 +205,7 @@ class Mapper:
     def _restore_index(self) -> None:
         """Rebuild the retrieval index from the stored keyframes' vectors, in frame-id order."""
         chans = {}
-        for name in (CH_META, CH_WORDS, CH_GRADIENT, CH_LAYOUT):
+        for name in (CH_META, CH_WORDS, CH_GRADIENT, CH_LAYOUT, CH_HOG):
             chans[name] = {fid: (pid, data) for fid, pid, data in self.store.iter_retrieval_vectors(name)}
         robots, seqs, queries, fids = [], [], [], sorted(chans[CH_META])
         for fid in fids:
@@ -208,14 +214,20 @@ class Mapper:
             words = terms_from_bytes(chans[CH_WORDS][fid][1]) if fid in chans[CH_WORDS] else np.zeros(0, np.int64)
             grad = dense_from_bytes(chans[CH_GRADIENT][fid][1]) if fid in chans[CH_GRADIENT] else None
             layout = terms_from_bytes(chans[CH_LAYOUT][fid][1]) if fid in chans[CH_LAYOUT] else None
+            hog = self._hog_of(chans[CH_HOG][fid][1]) if fid in chans[CH_HOG] else None
             robots.append(meta["robot"])
             seqs.append(int(meta["seq"]))
-            queries.append(KeyframeVectors(Features.empty(), words, grad, layout).query())
+            queries.append(KeyframeVectors(Features.empty(), words, grad, layout, hog=hog).query())
             self._place_of[fid] = pid
         self.detector.restore(robots, seqs, fids, queries)
         n = len(fids)
         if n:
             log.info("retrieval index restored: %d keyframes, %d visual words", n, len(self.detector.vocabulary))
+
+    def _hog_of(self, data: bytes) -> np.ndarray | None:
+        """A stored hog vector, None when absent or made with another ``hog_size`` / ``hog_cell`` (not comparable)."""
+        v = half_from_bytes(data)
+        return v if v is not None and len(v) == self.rcfg.features.hog_dim else None
 
     def _load_keyframe(self, frame_id: int):
         try:
@@ -267,9 +279,10 @@ class Mapper:
         sig = patch_signatures(image, self.core.grid, self.core.signature)
         feats = ext.features(image)
         grad = ext.gradient(image)
+        hog = ext.hog(image)
         thumb = self._thumbnail(image) if thumbnail else None
         near = self.detector.vocabulary.snapshot_nearest(feats.descriptors) if len(feats) else None
-        return _Prepared(image, sig, feats, grad, thumb, near, (time.perf_counter() - t) * 1e3)
+        return _Prepared(image, sig, feats, grad, hog, thumb, near, (time.perf_counter() - t) * 1e3)
 
     def _describe(self, sig: np.ndarray, learn: bool) -> FrameDescription:
         """``SemanticPipeline.describe_frame`` from precomputed patch signatures: Fuzzy ART (learning online unless
@@ -300,7 +313,7 @@ class Mapper:
             rob = self._robot(robot_id)
             decision = rob.resolver.update(desc.descriptor, desc.signatures)
             vectors = self.detector.vectors(prep.features, prep.gradient, desc.category_grid, desc.descriptor,
-                                            learn=True, nearest=prep.nearest)
+                                            learn=True, nearest=prep.nearest, hog=prep.hog)
             t2 = time.perf_counter()
             det = self.detector.detect(robot_id, seq, vectors, k=5) if self.settings.revisit.enabled else None
             t3 = time.perf_counter()
@@ -396,6 +409,8 @@ class Mapper:
             out[CH_GRADIENT] = dense_to_bytes(v.gradient)
         if v.layout is not None:
             out[CH_LAYOUT] = terms_to_bytes(v.layout)
+        if v.hog is not None:
+            out[CH_HOG] = half_to_bytes(v.hog)
         return out
 
     def _thumbnail(self, image: np.ndarray) -> bytes | None:
@@ -426,7 +441,7 @@ class Mapper:
             if image is not None:
                 desc = self._describe(prep.signatures, learn=False)
                 vectors = self.detector.vectors(prep.features, prep.gradient, desc.category_grid, desc.descriptor,
-                                                learn=False, nearest=prep.nearest)
+                                                learn=False, nearest=prep.nearest, hog=prep.hog)
                 exclude = None
             # the geometric check only for the k candidates asked for (the fused retrieval order decides the rest)
             det = self.detector.rank(vectors, k=k, exclude_key=exclude, verify_top=max(int(k), 1))
@@ -441,7 +456,8 @@ class Mapper:
                                terms_from_bytes(v[CH_WORDS]) if CH_WORDS in v else np.zeros(0, np.int64),
                                dense_from_bytes(v[CH_GRADIENT]) if CH_GRADIENT in v else None,
                                terms_from_bytes(v[CH_LAYOUT]) if CH_LAYOUT in v else None,
-                               SemanticDescriptor.from_dict(rec.descriptor) if rec.descriptor else None)
+                               SemanticDescriptor.from_dict(rec.descriptor) if rec.descriptor else None,
+                               self._hog_of(v[CH_HOG]) if CH_HOG in v else None)
 
     def close(self) -> None:
         with self._lock:

@@ -1,0 +1,100 @@
+"""The condition-robust hog channel: the descriptor against scikit-image, the centred dense channel against numpy,
+the sparse channels' shared-term statistics, and maps made before the channel existed."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from semslam_core.retrieval_descriptor import FeatureConfig, half_from_bytes, half_to_bytes, hog_blocks
+from semslam_core.retrieval_index import ChannelWeights, DenseChannel, Query, RetrievalIndex
+from service.config import load_settings
+from service.mapper import CH_HOG, Mapper
+from storage import open_map_store
+
+from .synth import two_traversals
+
+
+@pytest.mark.parametrize("size,cell", [((120, 80), 12), ((128, 96), 8), ((64, 48), 8)])
+def test_hog_blocks_equal_scikit_image(size, cell):
+    from skimage.feature import hog
+
+    cfg = FeatureConfig(hog_size=size, hog_cell=cell)
+    rng = np.random.default_rng(3)
+    for shape in ((120, 160), (32, 64)):
+        img = cv2.GaussianBlur((rng.random(shape) * 255).astype(np.uint8), (5, 5), 1.5)
+        ours = hog_blocks(img, cfg)
+        g = cv2.resize(img, size, interpolation=cv2.INTER_LINEAR).astype(np.float32)
+        ref = hog(g, orientations=9, pixels_per_cell=(cell, cell), cells_per_block=(2, 2), block_norm="L2-Hys")
+        assert ours.shape == (cfg.hog_dim,) == ref.shape
+        np.testing.assert_allclose(ours, ref / np.linalg.norm(ref), atol=1e-5)
+    assert hog_blocks(np.zeros((32, 64), np.uint8), cfg) is None  # a black (tunnel) frame has no vector
+    v = hog_blocks(img, cfg)
+    assert abs(float(half_from_bytes(half_to_bytes(v)) @ v) - 1.0) < 1e-3 and half_from_bytes(b"") is None
+
+
+def test_centred_dense_channel_equals_numpy_and_survives_bulk_restore():
+    rng = np.random.default_rng(0)
+    x = rng.random((300, 40)).astype(np.float32) + 0.5  # a strong shared component, as a season gives
+    x /= np.linalg.norm(x, axis=1, keepdims=True)
+    a = DenseChannel(40, centred=True)
+    for v in x[:150]:
+        a.add(v)
+    a.add(None)  # a frame without a vector: not in the mean, never a candidate
+    a.bulk_add(list(x[150:]))
+    q = x[7] + 0.005 * rng.standard_normal(40).astype(np.float32)
+    q /= np.linalg.norm(q)
+    mu = x.mean(axis=0)
+    xc, qc = x - mu, q - mu
+    ref = (xc @ qc) / (np.linalg.norm(xc, axis=1) * np.linalg.norm(qc))
+    got = a.all_scores(q)
+    assert got[150] == -np.inf
+    np.testing.assert_allclose(np.delete(got, 150), ref, atol=1e-4)
+    assert int(np.argmax(got)) == 7
+
+
+def test_shared_term_statistics_keep_chance_word_matches_from_outvoting_the_dense_channels():
+    rng = np.random.default_rng(1)
+    n, dim = 400, 32
+    hog = rng.standard_normal((n, dim)).astype(np.float32)
+    hog /= np.linalg.norm(hog, axis=1, keepdims=True)
+    idx = RetrievalIndex(4, hog_dim=dim)
+    words = [rng.integers(0, 5000, 50) for _ in range(n)]
+    idx.bulk_add(["r"] * n, list(range(n)), [Query(w, None, None, h) for w, h in zip(words, hog, strict=True)])
+    # the query looks like row 10 (hog) and shares a few chance words with row 300 only
+    q = Query(np.concatenate([words[300][:3], rng.integers(10_000, 20_000, 47)]), None, None,
+              hog[10] + 0.3 * rng.standard_normal(dim).astype(np.float32))
+    allowed = idx.allowed(None, None, 0)
+    over_all = idx.query(q, allowed, weights=ChannelWeights(words=1.0, gradient=0.0, layout=0.0, hog=1.0))
+    shared = idx.query(q, allowed, weights=ChannelWeights(words=1.0, gradient=0.0, layout=0.0, hog=1.0,
+                                                          sparse_stats="shared"))
+    assert int(over_all.rows[0]) == 300  # one row sharing 3 words: a huge z against 399 zeros
+    assert int(shared.rows[0]) == 10
+
+
+def _settings():
+    return load_settings(storage={"frame_sample_every": 1, "keep_last_frames": None},
+                         core={"place_threshold": 6.5, "resolver_mode": "thesis"})
+
+
+def test_a_map_made_before_the_hog_channel_opens_and_gains_it_for_new_frames(tmp_path, monkeypatch):
+    frames, _ = two_traversals(16)
+    url = f"sqlite:///{tmp_path / 'old.db'}"
+    store = open_map_store(url)
+    with monkeypatch.context() as m:  # the mapper of an older version: no hog vector stored
+        m.setattr("semslam_core.retrieval_descriptor.FeatureExtractor.hog", lambda self, image: None)
+        mapper = Mapper(store, _settings())
+        for i, f in enumerate(frames[:16]):
+            mapper.process_frame("r1", f, seq=i, stamp=float(i))
+        mapper.close()
+    assert CH_HOG not in store.retrieval_channels()
+    mapper = Mapper(store, _settings())  # restores: the old rows have no hog vector (absent from the fusion)
+    assert mapper.detector.index.hog.valid.sum() == 0 and len(mapper.detector) == 16
+    got = mapper.lookup(image=frames[20], k=3)
+    assert got and all(c.place_id > 0 for c in got)
+    out = mapper.process_frame("r1", frames[16], seq=16, stamp=16.0)
+    assert out.frame_id is not None and CH_HOG in store.get_frame(out.frame_id).vectors
+    assert mapper.detector.index.hog.valid.sum() == 1
+    mapper.close()
+    store.close()
