@@ -18,7 +18,7 @@ import logging
 import sys
 
 #: Subcommands in the order ``semslam --help`` lists them.
-COMMANDS = ("serve", "replay", "run_sequence", "evaluate", "simulate", "export", "migrate", "demo")
+COMMANDS = ("serve", "replay", "run_sequence", "localize", "evaluate", "simulate", "export", "migrate", "demo")
 
 #: Our own loggers: INFO by default, DEBUG with -v. Every other library (faiss' loader, uvicorn, httpx...) logs
 #: warnings only, unless -vv.

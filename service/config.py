@@ -70,6 +70,9 @@ class RevisitSettings(_Section):
     hog_weight: float = Field(0.0, ge=0.0, description="fusion weight of the condition-robust hog channel "
                               "(regional gradient blocks, centred on the map mean) in revisit detection along a "
                               "route (0: on the corridor it matched the same traversal's look-alikes, measured)")
+    sparse_stats: str = Field("all", pattern="^(all|shared)$",
+                              description="revisit detection: z-scores of the sparse channels over all rows or over "
+                              "the rows sharing a term with the frame (lookups always use shared)")
     lookup_words_weight: float = Field(1.0, ge=0.0, description="lookups / localization: visual-word weight")
     lookup_gradient_weight: float = Field(1.0, ge=0.0, description="lookups / localization: gradient-grid weight")
     lookup_layout_weight: float = Field(0.0, ge=0.0, description="lookups / localization: ART layout weight")
@@ -218,6 +221,12 @@ class DaemonSettings(_Section):
     )
     shutdown_timeout_s: float = Field(5.0, gt=0.0, description="wait at most this long for the frame in hand")
     query_workers: int = Field(4, ge=1, le=64, description="threads answering map queries over Zenoh")
+    mode: str = Field("map", pattern="^(map|localize)$",
+                      description="map: robots' frames build the map; localize: every robot's frames are only "
+                      "matched to the existing map (no places, no learning, no writes; the matched place is in "
+                      "the events)")
+    localize_robots: list[str] = Field(default_factory=list,
+                                       description="robots localized on the map while the others map (mode = map)")
 
     @field_validator("daemon_id")
     @classmethod

@@ -72,6 +72,7 @@ def event_of(outcome: Any, daemon_id: str, processing_ms: float, total_ms: float
         "similarity": _plain(getattr(outcome, "similarity", None)),
         "frame_id": _plain(getattr(outcome, "frame_id", None)),
         "revisit": _plain(revisit),
+        "mode": getattr(outcome, "mode", "map"),  # "localize": matched to the saved map, nothing added
         "candidates": _plain(list(getattr(outcome, "candidates", None) or [])[:5]),
         "latency_ms": {"processing": round(processing_ms, 3), "receive_to_event": round(total_ms, 3)},
         "timings_ms": _plain(getattr(outcome, "timings_ms", None) or {}),
@@ -110,8 +111,10 @@ class Daemon:
         if self.store is None:
             from storage import open_map_store_from
 
-            self.store = open_map_store_from(s.storage)
-            log.info("map store: %s", s.storage.database_url)
+            # localization mode: the saved map is only read (no places, no learning, no writes)
+            self.store = open_map_store_from(s.storage, read_only=s.daemon.mode == "localize")
+            log.info("map store: %s%s", s.storage.database_url, " (read-only: localize mode)"
+                     if s.daemon.mode == "localize" else "")
         if self.processor is None:
             from service.mapper import Mapper
 

@@ -104,6 +104,27 @@ class LookupCandidate:
 
 
 @dataclass
+class Localization:
+    """A robot's frame matched to the saved map (localization mode): nothing was added, learned or written.
+    ``place_id`` / ``frame_id`` / ``score``: the best candidate (None when the map has none); ``verified``: its
+    accumulated score reaches ``revisit.threshold``; ``revisit``: the match when verified (daemon events then
+    have type ``revisit``)."""
+
+    robot_id: str
+    seq: int
+    stamp: float
+    place_id: int | None
+    frame_id: int | None
+    score: float | None
+    verified: bool
+    candidates: list[LookupCandidate]
+    timings_ms: dict[str, float]
+    revisit: RevisitMatch | None = None
+    new_place: bool = False
+    mode: str = "localize"
+
+
+@dataclass
 class _Prepared:
     """The per-frame work that touches no shared state, done before the mapper lock is taken."""
 
@@ -147,7 +168,8 @@ def revisit_config(settings) -> RevisitConfig:
         geometry=GeometryConfig(model=r.geometric_model, ransac_threshold=r.ransac_threshold),
         filter=FilterConfig(gamma=r.gamma, max_step=r.max_step, threshold=r.threshold,
                             step_weights=_step_weights(r.max_step, base.filter.step_weights)),
-        weights=ChannelWeights(r.words_weight, r.gradient_weight, r.layout_weight, r.hog_weight),
+        weights=ChannelWeights(r.words_weight, r.gradient_weight, r.layout_weight, r.hog_weight,
+                               sparse_stats=r.sparse_stats),
         lookup_weights=ChannelWeights(r.lookup_words_weight, r.lookup_gradient_weight, r.lookup_layout_weight,
                                       r.lookup_hog_weight, sparse_stats="shared"),
         new_word_distance=r.new_word_distance, max_words=r.max_words, recent_window=r.recent_window,
@@ -300,8 +322,12 @@ class Mapper:
 
     def process_frame(self, robot_id: str, image: np.ndarray, seq: int, stamp: float,
                       source: str | None = None) -> FrameOutcome:
-        """One frame of ``robot_id`` through description, resolver, revisit detection and storage."""
+        """One frame of ``robot_id`` through description, resolver, revisit detection and storage (a robot in
+        localization mode, ``daemon.mode`` / ``daemon.localize_robots``: ``localize`` instead)."""
         from storage import FrameRecord
+
+        if self.localizes(robot_id):
+            return self.localize(robot_id, image, seq, stamp)
 
         prep = self._prepare(image, thumbnail=True)
         image = prep.image
@@ -449,6 +475,33 @@ class Mapper:
             return [LookupCandidate(self._place_of.get(c.key, -1), c.key, c.score, c.score >= thr)
                     for c in det.candidates]
 
+    def localizes(self, robot_id: str) -> bool:
+        d = getattr(self.settings, "daemon", None)
+        return d is not None and (d.mode == "localize" or robot_id in d.localize_robots)
+
+    def localize(self, robot_id: str, image: np.ndarray, seq: int, stamp: float, k: int = 5,
+                 sequence: bool = True) -> Localization:
+        """Match a robot's frame to the saved map without changing it (localization mode): no ART learning, no new
+        visual words, no place, no write. ``sequence``: the robot's own temporal filter accumulates evidence over
+        its recent frames (``RevisitDetector.localize``); False: each frame alone, as a lookup."""
+        t0 = time.perf_counter()
+        prep = self._prepare(image, thumbnail=False)  # outside the lock
+        with self._lock:
+            desc = self._describe(prep.signatures, learn=False)
+            vectors = self.detector.vectors(prep.features, prep.gradient, desc.category_grid, desc.descriptor,
+                                            learn=False, nearest=prep.nearest, hog=prep.hog)
+            det = (self.detector.localize(robot_id, int(seq), vectors, k=k) if sequence
+                   else self.detector.rank(vectors, k=k))
+            thr = self.rcfg.filter.threshold
+            cands = [LookupCandidate(self._place_of.get(c.key, -1), c.key, c.score, c.score >= thr)
+                     for c in det.candidates]
+        best = cands[0] if cands else None
+        verified = best is not None and best.verified
+        revisit = RevisitMatch(best.place_id, best.frame_id, best.score) if verified else None
+        return Localization(robot_id, int(seq), float(stamp), best.place_id if best else None,
+                            best.frame_id if best else None, best.score if best else None, verified, cands,
+                            {"prepare": prep.ms, "total": (time.perf_counter() - t0) * 1e3}, revisit)
+
     def _stored_vectors(self, rec) -> KeyframeVectors:
         v = rec.vectors
         orb = v.get(CH_ORB)
@@ -473,4 +526,4 @@ class Mapper:
                 flush()
 
 
-__all__ = ["Candidate", "FrameOutcome", "LookupCandidate", "Mapper", "RevisitMatch"]
+__all__ = ["Candidate", "FrameOutcome", "Localization", "LookupCandidate", "Mapper", "RevisitMatch"]
