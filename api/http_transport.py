@@ -304,24 +304,35 @@ def create_app(queries: MapQueries, settings: Any = None) -> FastAPI:
 
 class HttpServer:
     """uvicorn serving ``create_app(queries, settings)`` in a background thread. ``settings``: ``HttpSettings``
-    or the whole ``Settings`` (``host`` default 127.0.0.1, ``port``; 0 picks a free port, see ``.port``)."""
+    or the whole ``Settings`` (``host`` default 127.0.0.1, ``port``; 0 picks a free port, see ``.port``;
+    ``tls_certificate`` + ``tls_private_key``: HTTPS, ``tls_client_ca``: client certificates required)."""
 
     def __init__(self, queries: MapQueries, settings: Any = None) -> None:
+        import ssl
+
         import uvicorn
 
         section = getattr(settings, "http", settings)
         self.host = str(getattr(section, "host", None) or "127.0.0.1")
         self.port = int(getattr(section, "port", 8080) if section is not None else 8080)
         self.app = create_app(queries, settings)
+        cert, key, client_ca = (getattr(section, f, None) for f in ("tls_certificate", "tls_private_key",
+                                                                   "tls_client_ca"))
+        tls: dict[str, Any] = {}
+        if cert:
+            tls = {"ssl_certfile": cert, "ssl_keyfile": key}
+            if client_ca:
+                tls |= {"ssl_ca_certs": client_ca, "ssl_cert_reqs": ssl.CERT_REQUIRED}
+        self.scheme = "https" if cert else "http"
         config = uvicorn.Config(self.app, host=self.host, port=self.port, log_level="warning", access_log=False,
-                                lifespan="off", timeout_graceful_shutdown=2)
+                                lifespan="off", timeout_graceful_shutdown=2, **tls)
         self._server = uvicorn.Server(config)
         self._thread: threading.Thread | None = None
         self._failed = "it stopped"
 
     @property
     def url(self) -> str:
-        return f"http://{self.host}:{self.port}"
+        return f"{self.scheme}://{self.host}:{self.port}"
 
     def _run(self) -> None:
         try:

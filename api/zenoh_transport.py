@@ -84,6 +84,12 @@ ROUTES: list[tuple[re.Pattern[str], str]] = [
     (re.compile(r"loop/lookup"), "lookup"),
 ]
 MUTATIONS = frozenset({"label", "note", "link_add", "link_remove"})
+#: key expressions of the read-only keys and of the mutations (access control rules are built from these)
+READ_KEYS = tuple(f"{PREFIX}{k}" for k in (
+    "map/info", "map/places", "map/places/*", "map/places/*/thumbnail", "map/places/*/reconstruction", "map/graph",
+    "map/graph/graphml", "map/path", "loop/lookup"))
+MUTATION_KEYS = tuple(f"{PREFIX}{k}" for k in (
+    "map/places/*/label", "map/places/*/note", "map/links/add", "map/links/*/remove"))
 KEYS_HELP = ("map/info, map/places, map/places/<id>[/thumbnail|/reconstruction|/label|/note], map/links/add, "
              "map/links/<id>/remove, map/graph[/graphml], map/path, loop/lookup")
 
