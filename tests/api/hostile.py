@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import struct
 import zlib
 
@@ -43,3 +44,53 @@ def rss_mb(pid: int | str = "self") -> float:
             if line.startswith("VmRSS:"):
                 return int(line.split()[1]) / 1024.0
     raise RuntimeError("no VmRSS in /proc status")
+
+
+def raw_http(port: int, method: str, target: str, headers: dict[str, str] | None = None, body: bytes = b"",
+             timeout: float = 3.0, chunked: bool = False) -> tuple[int, dict[str, str], bytes]:
+    """One HTTP/1.1 request over a plain socket (any request line length, any body bytes, ``chunked``: sent with
+    chunked transfer encoding; a ``Content-Length`` header given is sent as it is, whatever the body);
+    (status, headers, body). ``timeout`` bounds the whole exchange (else ``TimeoutError``)."""
+    import socket
+    import time
+
+    head = [f"{method} {target} HTTP/1.1", "Host: 127.0.0.1", "Connection: close"]
+    head += [f"{k}: {v}" for k, v in (headers or {}).items()]
+    if chunked:
+        head.append("Transfer-Encoding: chunked")
+        body = b"".join(b"%x\r\n%s\r\n" % (len(c), c) for c in (body[i:i + 4096] for i in range(0, len(body), 4096)))
+        body += b"0\r\n\r\n"
+    elif (body or method in ("POST", "PUT")) and "Content-Length" not in (headers or {}):
+        head.append(f"Content-Length: {len(body)}")
+    deadline = time.monotonic() + timeout
+    with socket.create_connection(("127.0.0.1", port), timeout=timeout) as s:
+        # the server may answer (and close) before taking the whole body
+        with contextlib.suppress(BrokenPipeError, ConnectionResetError):
+            s.sendall(("\r\n".join(head) + "\r\n\r\n").encode("latin-1") + body)
+        data = b""
+        while True:
+            s.settimeout(max(0.01, deadline - time.monotonic()))
+            try:
+                chunk = s.recv(1 << 16)
+            except ConnectionResetError:
+                break
+            if not chunk:
+                break
+            data += chunk
+    head_raw, _, rest = data.partition(b"\r\n\r\n")
+    lines = head_raw.decode("latin-1").split("\r\n")
+    hdrs = {k.lower(): v for k, _, v in (line.partition(": ") for line in lines[1:])}
+    if hdrs.get("transfer-encoding", "").lower() == "chunked":
+        rest = _dechunk(rest)
+    return int(lines[0].split()[1]), hdrs, rest
+
+
+def _dechunk(data: bytes) -> bytes:
+    out, i = b"", 0
+    while True:
+        j = data.index(b"\r\n", i)
+        n = int(data[i:j], 16)
+        if n == 0:
+            return out
+        out += data[j + 2:j + 2 + n]
+        i = j + 4 + n

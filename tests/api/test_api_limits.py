@@ -13,7 +13,7 @@ from api.http_transport import create_app
 from api.query import MapQueries, PayloadTooLarge, decode_image
 
 from .conftest import Settings
-from .hostile import bomb_jpeg, bomb_png, bomb_webp, rss_mb
+from .hostile import bomb_jpeg, bomb_png, bomb_webp, raw_http, rss_mb
 from .test_api_zenoh import Pair
 
 BOMBS = {"jpeg": bomb_jpeg, "png": bomb_png, "webp": bomb_webp}
@@ -70,30 +70,6 @@ def test_bomb_over_http_and_zenoh_without_token(ro_store, no_codec):
 
 
 # ----------------------------------------------------------------------------------------------- body limits
-def _raw(port: int, head: str, body: bytes = b"", timeout: float = 10.0) -> tuple[int, dict, bytes]:
-    """Send the request head (and the first body bytes only), read the response; (status, headers, body)."""
-    import socket
-
-    with socket.create_connection(("127.0.0.1", port), timeout=timeout) as s:
-        s.sendall(head.replace("\n", "\r\n").encode() + b"\r\n" + body)
-        data = b""
-        while b"\r\n\r\n" not in data:
-            chunk = s.recv(65536)
-            if not chunk:
-                break
-            data += chunk
-        head_raw, _, rest = data.partition(b"\r\n\r\n")
-        lines = head_raw.decode().split("\r\n")
-        headers = dict(line.split(": ", 1) for line in lines[1:])
-        n = int(headers.get("content-length", 0))
-        while len(rest) < n:
-            chunk = s.recv(65536)
-            if not chunk:
-                break
-            rest += chunk
-        return int(lines[0].split()[1]), headers, rest
-
-
 @pytest.fixture
 def http_server(rw_queries):
     from api.http_transport import HttpServer
@@ -110,26 +86,23 @@ def test_oversized_body_without_token_is_refused_before_reading(http_server, rw_
 
     pid = gen.places[1]
     before = rss_mb()
-    head = (f"PUT /api/v1/places/{pid}/label HTTP/1.1\nHost: x\nContent-Type: application/json\n"
-            f"Content-Length: 200000000\n")
-    status, _, body = _raw(http_server.port, head, b'{"label": "' + b"x" * 1000)
+    port, url = http_server.port, f"/api/v1/places/{pid}/label"
+    json_ct = {"Content-Type": "application/json"}
+    big = {**json_ct, "Content-Length": "200000000"}
+    status, _, body = raw_http(port, "PUT", url, big, b'{"label": "' + b"x" * 1000, timeout=10)
     assert status == 401 and json.loads(body)["error"] == "unauthorized"
-    auth = "Authorization: Bearer s3cret-operator-token\n"
-    status, _, body = _raw(http_server.port, head + auth, b'{"label": "' + b"x" * 1000)
+    auth = {"Authorization": "Bearer s3cret-operator-token"}
+    status, _, body = raw_http(port, "PUT", url, {**big, **auth}, b'{"label": "' + b"x" * 1000, timeout=10)
     assert (status, json.loads(body)) == (413, {
         "api_version": "v1", "status": 413, "error": "payload_too_large",
         "message": "the request body is 200000000 bytes; the limit is 65536 bytes"})
-    chunked = (f"PUT /api/v1/places/{pid}/label HTTP/1.1\nHost: x\nContent-Type: application/json\n"
-               f"Transfer-Encoding: chunked\n{auth}")
-    piece = b"x" * 30000
-    chunks = b"".join(b"%x\r\n%s\r\n" % (len(piece), piece) for _ in range(4))  # 120 kB, no final chunk
-    status, _, body = _raw(http_server.port, chunked, chunks)
+    status, _, body = raw_http(port, "PUT", url, {**json_ct, **auth}, b"x" * 120_000, timeout=10, chunked=True)
     assert (status, json.loads(body)["message"]) == (413, "the request body is over 65536 bytes; the limit is "
                                                           "65536 bytes")
     # a GET with a body is held to the same cap; the lookup route to the image cap (200000 here)
-    status, _, _ = _raw(http_server.port, "GET /api/v1/places HTTP/1.1\nHost: x\nContent-Length: 100000\n")
+    status, _, _ = raw_http(port, "GET", "/api/v1/places", {"Content-Length": "100000"}, timeout=10)
     assert status == 413
-    status, _, body = _raw(http_server.port, "POST /api/v1/lookup HTTP/1.1\nHost: x\nContent-Length: 300000\n")
+    status, _, body = raw_http(port, "POST", "/api/v1/lookup", {"Content-Length": "300000"}, timeout=10)
     assert status == 413 and json.loads(body)["message"] == ("the lookup image is 300000 bytes; the limit is "
                                                               "200000 bytes")
     assert rss_mb() - before < 50
