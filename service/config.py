@@ -453,6 +453,7 @@ def settings_reference() -> str:
             else:
                 value = f.get_default(call_default_factory=True)
                 if isinstance(value, BaseModel):
+                    rows.append(f"| `{prefix}{name}` | table | | the `.{name}` table below |")
                     continue
                 try:
                     default = _json.dumps(value.get_secret_value() if hasattr(value, "get_secret_value") else value)
@@ -462,11 +463,22 @@ def settings_reference() -> str:
             rows.append(f"| `{prefix}{name}` | {ann.replace('|', 'or')} | `{default}` | {desc} |")
         return rows
 
+    def doc(model: type[BaseModel]) -> str:  # the docstring's first paragraph, on one line
+        return " ".join((model.__doc__ or "").strip().split("\n\n")[0].split())
+
     out: list[str] = []
-    for section, f in Settings.model_fields.items():
-        model = f.annotation
-        doc = (model.__doc__ or "").strip().splitlines()[0] if model.__doc__ else ""
-        out += [f"### `[{section}]`", "", doc, "", *table(model, ""), ""]
-    out += ["### `[[ingest.ros2]]` (one table per topic)", "", " ".join(Ros2TopicSettings.__doc__.split()), "",
+
+    def section(name: str, model: type[BaseModel]) -> None:
+        nonlocal out
+        out += [f"### `[{name}]`", "", doc(model), "", *table(model, ""), ""]
+        for field, f in model.model_fields.items():  # nested sections, e.g. [zenoh.tls]
+            if isinstance(f.annotation, type) and issubclass(f.annotation, BaseModel):
+                section(f"{name}.{field}", f.annotation)
+
+    for name, f in Settings.model_fields.items():
+        section(name, f.annotation)
+    out += ["### `[[ingest.ros2]]` (one table per topic)", "", doc(Ros2TopicSettings), "",
             *table(Ros2TopicSettings, ""), ""]
+    out += ["### `[[zenoh.access.groups]]` (one table per group)", "", doc(ZenohAccessGroup), "",
+            *table(ZenohAccessGroup, ""), ""]
     return "\n".join(out)

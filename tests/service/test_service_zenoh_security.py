@@ -213,3 +213,45 @@ def test_http_api_over_tls_and_mutual_tls(pki, tmp_path):
                 srv.stop()
     finally:
         store.close()
+
+
+def _doc_tomls() -> list[str]:
+    """The ```toml blocks of the security section of the query-API docs page."""
+    import re
+
+    from tests.conftest import REPO
+
+    text = (REPO / "docs" / "query-api.md").read_text()
+    section = text[text.index("## Who may talk to the daemon"):]
+    return re.findall(r"```toml\n(.*?)```", section, flags=re.S)[:2]
+
+
+def test_the_documented_example_works(pki, tmp_path):
+    """The daemon and robot TOML of the docs, with the throw-away certificates and a free loopback port."""
+    daemon_toml, robot_toml = _doc_tomls()
+    port = free_port()
+    files = {"ca.pem": pki["ca"], "daemon.pem": pki["daemon"][0], "daemon.key.pem": pki["daemon"][1],
+             "robot1.pem": pki["robot1"][0], "robot1.key.pem": pki["robot1"][1]}
+    for name, path in files.items():
+        daemon_toml = daemon_toml.replace(f"/etc/semslam/{name}", path)
+        robot_toml = robot_toml.replace(f"/etc/semslam/{name}", path)
+    daemon_toml = daemon_toml.replace("tls/0.0.0.0:7447", f"tls/localhost:{port}")
+    robot_toml = robot_toml.replace("tls/daemon.example:7447", f"tls/localhost:{port}")
+    (tmp_path / "daemon.toml").write_text(daemon_toml + '\n[http]\nenabled = false\n[daemon]\n'
+                                          'stats_log_interval_s = 0\n')
+    (tmp_path / "robot.toml").write_text(robot_toml)
+    settings = load_settings(tmp_path / "daemon.toml")
+    store = open_map_store("sqlite://")
+    proc = FakeProcessor()
+    d = Daemon(settings, processor=proc, store=store).start()
+    try:
+        robot = load_settings(tmp_path / "robot.toml").zenoh
+        with open_session(robot.model_copy(update={"listen": []})) as s:
+            assert _wait_connected(s)
+            _put_frames(s, "robot1", 2)
+            deadline = time.monotonic() + 10
+            while len(proc.calls) < 2 and time.monotonic() < deadline:
+                time.sleep(0.05)
+            assert [(r, q) for r, q, _ in proc.calls] == [("robot1", 0), ("robot1", 1)]
+    finally:
+        _stop(store, d)
