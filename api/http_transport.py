@@ -62,6 +62,7 @@ from .query import (
 log = logging.getLogger(__name__)
 
 STATIC = Path(__file__).resolve().parent / "static"
+MAX_HEAD = 64 * 1024  # request line + headers
 PREFIX = f"/api/{API_VERSION}"
 _ERRORS: dict[int | str, dict[str, Any]] = {
     s: {"model": ErrorBody} for s in (400, 401, 403, 404, 413, 415, 503)
@@ -324,8 +325,11 @@ class HttpServer:
             if client_ca:
                 tls |= {"ssl_ca_certs": client_ca, "ssl_cert_reqs": ssl.CERT_REQUIRED}
         self.scheme = "https" if cert else "http"
+        # h11_max_incomplete_event_size: a request head (request line + headers) that has not arrived complete
+        # within this many bytes is refused by uvicorn (plain-text 400) before the application sees it
         config = uvicorn.Config(self.app, host=self.host, port=self.port, log_level="warning", access_log=False,
-                                lifespan="off", timeout_graceful_shutdown=2, **tls)
+                                lifespan="off", timeout_graceful_shutdown=2, h11_max_incomplete_event_size=MAX_HEAD,
+                                **tls)
         self._server = uvicorn.Server(config)
         self._thread: threading.Thread | None = None
         self._failed = "it stopped"

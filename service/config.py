@@ -9,9 +9,9 @@ from __future__ import annotations
 import re
 import tomllib
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field, SecretStr, field_validator, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
 
 #: A robot id (or daemon id) is one Zenoh key chunk: no ``/``, no wildcards, never starting with ``@``.
@@ -104,6 +104,15 @@ class StorageSettings(_Section):
         1.0, gt=0.0, description="with frames_per_transaction > 1: commit a pending batch after this long")
 
 
+def _existing_file(value: str) -> str:
+    if not Path(value).is_file():
+        raise ValueError(f"no such file: {value}")
+    return value
+
+
+#: a path that must name an existing file when the settings are loaded
+File = Annotated[str, AfterValidator(_existing_file)]
+
 TLS_FILES = ("root_ca_certificate", "listen_certificate", "listen_private_key", "connect_certificate",
              "connect_private_key")
 
@@ -111,23 +120,16 @@ TLS_FILES = ("root_ca_certificate", "listen_certificate", "listen_private_key", 
 class ZenohTlsSettings(_Section):
     """TLS on the daemon's Zenoh links (PEM files), for endpoints written ``tls/<host>:<port>``."""
 
-    root_ca_certificate: str | None = Field(None, description="CA certificate the peers' certificates are checked "
+    root_ca_certificate: File | None = Field(None, description="CA certificate the peers' certificates are checked "
                                             "against (clients: the daemon's; with enable_mtls: the clients')")
-    listen_certificate: str | None = Field(None, description="this session's certificate on tls/ listeners")
-    listen_private_key: str | None = Field(None, description="its private key")
-    connect_certificate: str | None = Field(None, description="certificate presented when connecting (mutual TLS)")
-    connect_private_key: str | None = Field(None, description="its private key")
+    listen_certificate: File | None = Field(None, description="this session's certificate on tls/ listeners")
+    listen_private_key: File | None = Field(None, description="its private key")
+    connect_certificate: File | None = Field(None, description="certificate presented when connecting (mutual TLS)")
+    connect_private_key: File | None = Field(None, description="its private key")
     enable_mtls: bool = Field(False, description="mutual TLS: a peer must present a certificate signed by "
                               "root_ca_certificate (set it on both sides)")
     verify_name_on_connect: bool = Field(True, description="check the server certificate's name when connecting")
     close_link_on_expiration: bool = Field(False, description="close a link when the peer's certificate expires")
-
-    @field_validator(*TLS_FILES)
-    @classmethod
-    def _file(cls, value: str | None) -> str | None:
-        if value is not None and not Path(value).is_file():
-            raise ValueError(f"no such file: {value}")
-        return value
 
 
 class ZenohAuthSettings(_Section):
@@ -135,15 +137,8 @@ class ZenohAuthSettings(_Section):
 
     user: str | None = Field(None, description="the name this session authenticates with when it connects")
     password: SecretStr | None = Field(None, description="its password")
-    dictionary_file: str | None = Field(None, description="file of user:password lines: the sessions this one "
+    dictionary_file: File | None = Field(None, description="file of user:password lines: the sessions this one "
                                         "accepts (a listener without it accepts anyone)")
-
-    @field_validator("dictionary_file")
-    @classmethod
-    def _file(cls, value: str | None) -> str | None:
-        if value is not None and not Path(value).is_file():
-            raise ValueError(f"no such file: {value}")
-        return value
 
     @model_validator(mode="after")
     def _pair(self) -> ZenohAuthSettings:
@@ -355,17 +350,10 @@ class HttpSettings(_Section):
     )
     max_lookup_image_bytes: int = Field(8 * 1024 * 1024, ge=1024, description="largest loop-closure lookup image")
     max_lookup_image_pixels: int = Field(4096 * 4096, ge=64, description="largest lookup image (width x height)")
-    tls_certificate: str | None = Field(None, description="serve HTTPS with this certificate (PEM; with "
+    tls_certificate: File | None = Field(None, description="serve HTTPS with this certificate (PEM; with "
                                         "tls_private_key), or leave TLS to a reverse proxy")
-    tls_private_key: str | None = Field(None, description="the certificate's private key (PEM)")
-    tls_client_ca: str | None = Field(None, description="require client certificates signed by this CA (mutual TLS)")
-
-    @field_validator("tls_certificate", "tls_private_key", "tls_client_ca")
-    @classmethod
-    def _file(cls, value: str | None) -> str | None:
-        if value is not None and not Path(value).is_file():
-            raise ValueError(f"no such file: {value}")
-        return value
+    tls_private_key: File | None = Field(None, description="the certificate's private key (PEM)")
+    tls_client_ca: File | None = Field(None, description="require client certificates signed by this CA (mutual TLS)")
 
     @model_validator(mode="after")
     def _tls_pair(self) -> HttpSettings:
@@ -439,6 +427,24 @@ def load_settings(path: str | Path | None = None, **overrides: Any) -> Settings:
         raise ValueError(f"{where}invalid configuration:\n{exc}") from None
 
 
+def _type_name(t: Any) -> str:
+    """``str or None`` for ``str | None`` (also through ``Annotated``), ``list[str]`` for generics."""
+    import types
+    import typing
+
+    args = typing.get_args(t)
+    if typing.get_origin(t) is typing.Annotated:
+        return _type_name(args[0])
+    if typing.get_origin(t) in (typing.Union, types.UnionType):
+        return " or ".join(_type_name(a) for a in args)
+    if t is type(None):
+        return "None"
+    origin = typing.get_origin(t)
+    if origin is not None and args and hasattr(origin, "__name__"):
+        return f"{origin.__name__}[{', '.join(_type_name(a) for a in args)}]"
+    return getattr(t, "__name__", None) or str(t).replace("typing.", "")
+
+
 def settings_reference() -> str:
     """Markdown tables of every settings section (field, type, default, description), from the models, so that the
     configuration reference matches the code (docs/configuration.md embeds this output: scripts/build_docs.py)."""
@@ -447,7 +453,7 @@ def settings_reference() -> str:
     def table(model: type[BaseModel], prefix: str) -> list[str]:
         rows = ["| field | type | default | description |", "|---|---|---|---|"]
         for name, f in model.model_fields.items():
-            ann = getattr(f.annotation, "__name__", None) or str(f.annotation).replace("typing.", "")
+            ann = _type_name(f.annotation)
             if f.is_required():
                 default = "(required)"
             else:

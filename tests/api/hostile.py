@@ -37,6 +37,17 @@ def bomb_webp(width: int = 16000, height: int = 16000) -> bytes:
     return b"RIFF" + struct.pack("<I", len(body)) + body
 
 
+class RecordingMapper:
+    """A mapper stand-in whose lookup counts its calls and finds nothing (refused input must never reach it)."""
+
+    def __init__(self) -> None:
+        self.calls = 0
+
+    def lookup(self, image=None, frame_id=None, k=5):
+        self.calls += 1
+        return []
+
+
 def rss_mb(pid: int | str = "self") -> float:
     """Resident set size of a process in MiB, from /proc/<pid>/status (VmRSS)."""
     with open(f"/proc/{pid}/status") as f:

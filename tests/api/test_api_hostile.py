@@ -14,12 +14,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from api.http_transport import HttpServer
+from api.http_transport import MAX_HEAD, HttpServer
 from api.query import MapQueries
 from storage import open_map_store
 
 from .conftest import TOKEN, Settings
-from .hostile import bomb_jpeg, bomb_png, bomb_webp, raw_http, rss_mb
+from .hostile import RecordingMapper, bomb_jpeg, bomb_png, bomb_webp, raw_http, rss_mb
 from .test_api_zenoh import Pair
 
 DEADLINE_S = 3.0
@@ -65,13 +65,6 @@ bodies = st.one_of(st.none(), st.binary(max_size=300), st.sampled_from(BODIES))
 tokens = st.sampled_from([None, TOKEN, "wrong", "x" * 10_000])
 
 
-class RecordingMapper:
-    def __init__(self) -> None:
-        self.calls = 0
-
-    def lookup(self, image=None, frame_id=None, k=5):
-        self.calls += 1
-        return []
 
 
 @pytest.fixture(scope="module")
@@ -90,8 +83,10 @@ def served(map_template, tmp_path_factory):
     store.close()
 
 
-def _typed(status: int, body: bytes, what: str) -> None:
+def _typed(status: int, body: bytes, what: str, head_bytes: int = 0) -> None:
     assert status in (200, 201) or 400 <= status < 500 or status == 503, f"{what}: {status} {body[:300]!r}"
+    if head_bytes > MAX_HEAD and status == 400 and body == b"Invalid HTTP request received.":
+        return  # uvicorn's own refusal of an over-long request head (when it arrives in pieces), before the app
     if status >= 400:
         err = json.loads(body)
         assert set(err) == ERROR_KEYS and err["status"] == status and err["message"], f"{what}: {err}"
@@ -111,7 +106,7 @@ def test_every_http_route_answers_typed_within_the_deadline(served, route, pid, 
         headers["Authorization"] = f"Bearer {token}"
     status, _, resp = raw_http(srv.port, method, target, headers, body or b"", timeout=DEADLINE_S,
                                chunked=chunked and bool(body))
-    _typed(status, resp, f"{method} {target[:80]}")
+    _typed(status, resp, f"{method} {target[:80]}", len(target) + sum(len(k) + len(v) for k, v in headers.items()))
 
 
 @settings(max_examples=500, deadline=None, suppress_health_check=list(HealthCheck))

@@ -13,21 +13,12 @@ from api.http_transport import create_app
 from api.query import MapQueries, PayloadTooLarge, decode_image
 
 from .conftest import Settings
-from .hostile import bomb_jpeg, bomb_png, bomb_webp, raw_http, rss_mb
+from .hostile import RecordingMapper, bomb_jpeg, bomb_png, bomb_webp, raw_http, rss_mb
 from .test_api_zenoh import Pair
 
 BOMBS = {"jpeg": bomb_jpeg, "png": bomb_png, "webp": bomb_webp}
 
 
-class RecordingMapper:
-    """A mapper whose lookup must never be reached by a refused image."""
-
-    def __init__(self) -> None:
-        self.calls = 0
-
-    def lookup(self, image=None, frame_id=None, k=5):
-        self.calls += 1
-        return []
 
 
 @pytest.fixture
