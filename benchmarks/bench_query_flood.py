@@ -1,10 +1,10 @@
 """A lookup flood against a real daemon (real mapper, SQLite): do frames from a robot keep flowing?
 
-    .venv/bin/python benchmarks/bench_query_flood.py                 # 800 lookups, 2 x 60 frames at 4 Hz
+    .venv/bin/python benchmarks/bench_query_flood.py                 # 800 lookups, 2 x 40 frames at 2 Hz
     .venv/bin/python benchmarks/bench_query_flood.py --hz 8 --flood 2000
 
 The daemon runs in this process (``service.daemon.Daemon`` with its real ``Mapper``). A robot session publishes a
-simulated tour at 4 Hz and times the daemon's events. Phase 1: frames alone (the yardstick). Phase 2: the same
+simulated tour at 2 Hz and times the daemon's events. Phase 1: frames alone (the yardstick). Phase 2: the same
 rate while another session sends ``--flood`` loop-closure lookups at once (a 640x480 JPEG each). Prints, per
 phase, the frames processed, the event latency (receive -> event, from the event) p50 / p99 / max and the largest
 gap between two events at the robot; for the flood, how many lookups were answered with a result / 503 busy /
@@ -73,8 +73,8 @@ def phase(pub, frames, events: list, start_seq: int, hz: float, flood_fn=None) -
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--flood", type=int, default=800)
-    ap.add_argument("--frames", type=int, default=60)
-    ap.add_argument("--hz", type=float, default=4.0)
+    ap.add_argument("--frames", type=int, default=40)
+    ap.add_argument("--hz", type=float, default=2.0, help="low enough for the mapper to keep up on a busy machine")
     args = ap.parse_args()
     warm = 20
     tour = [cv2.imencode(".jpg", img)[1].tobytes()
