@@ -60,6 +60,10 @@ class UnsupportedMediaType(ApiError):  # noqa: N818 - HTTP status names
     status, code = 415, "unsupported_media_type"
 
 
+class RequestTimeout(ApiError):  # noqa: N818 - HTTP status names
+    status, code = 408, "request_timeout"
+
+
 class Unavailable(ApiError):  # noqa: N818 - HTTP status names
     status, code = 503, "unavailable"
 

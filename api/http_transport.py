@@ -10,6 +10,7 @@ refusing a too large ``Content-Length`` before reading anything and a chunked bo
 
 from __future__ import annotations
 
+import asyncio
 import logging
 import math
 import threading
@@ -54,6 +55,7 @@ from .query import (
     Busy,
     MapQueries,
     PayloadTooLarge,
+    RequestTimeout,
     accepted_parameters,
     bearer_token,
     validation_message,
@@ -65,7 +67,7 @@ STATIC = Path(__file__).resolve().parent / "static"
 MAX_HEAD = 64 * 1024  # request line + headers
 PREFIX = f"/api/{API_VERSION}"
 _ERRORS: dict[int | str, dict[str, Any]] = {
-    s: {"model": ErrorBody} for s in (400, 401, 403, 404, 413, 415, 503)
+    s: {"model": ErrorBody} for s in (400, 401, 403, 404, 408, 413, 415, 503)
 }
 _PNG = {200: {"content": {"image/png": {}}, "description": "PNG image"}}
 _bearer = HTTPBearer(auto_error=False, description="the api token of the configuration (http.api_token)")
@@ -93,9 +95,10 @@ def limits(*, kind: str = "query", body: str = "json", mutation: bool = False) -
     return mark
 
 
-async def read_capped(request: Request, cap: int, what: str) -> bytes:
+async def read_capped(request: Request, cap: int, what: str, timeout_s: float = 10.0) -> bytes:
     """The request body, refused with 413 as soon as it is known to pass ``cap`` bytes: from ``Content-Length``
-    before reading anything, else while streaming (chunked transfer)."""
+    before reading anything, else while streaming (chunked transfer); 408 when it has not all arrived within
+    ``timeout_s`` (a client trickling its body would hold its admission slot)."""
     declared = request.headers.get("content-length")
     if declared is not None:
         if not declared.strip().isdigit():
@@ -103,11 +106,15 @@ async def read_capped(request: Request, cap: int, what: str) -> bytes:
         if int(declared) > cap:
             raise PayloadTooLarge(f"{what} is {int(declared)} bytes; the limit is {cap} bytes")
     chunks, n = [], 0
-    async for chunk in request.stream():
-        n += len(chunk)
-        if n > cap:
-            raise PayloadTooLarge(f"{what} is over {cap} bytes; the limit is {cap} bytes")
-        chunks.append(chunk)
+    try:
+        async with asyncio.timeout(timeout_s):
+            async for chunk in request.stream():
+                n += len(chunk)
+                if n > cap:
+                    raise PayloadTooLarge(f"{what} is over {cap} bytes; the limit is {cap} bytes")
+                chunks.append(chunk)
+    except TimeoutError:
+        raise RequestTimeout(f"{what} did not arrive within {timeout_s:g} s ({n} bytes received)") from None
     return b"".join(chunks)
 
 
@@ -128,7 +135,8 @@ class LimitedRoute(APIRoute):
                     cap, what = queries.max_image_bytes, "the lookup image"
                 else:
                     cap, what = queries.max_body_bytes, "the request body"
-                request._body = await read_capped(request, cap, what)  # FastAPI's body() reads it from here
+                # FastAPI's body() reads it from here
+                request._body = await read_capped(request, cap, what, queries.body_timeout_s)
                 return await inner(request)
 
         return handler

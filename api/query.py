@@ -29,6 +29,7 @@ from .errors import (
     MutationsDisabled,
     NotFound,
     PayloadTooLarge,
+    RequestTimeout,
     Unauthorized,
     Unavailable,
     UnsupportedMediaType,
@@ -67,8 +68,8 @@ from .models import (
 
 __all__ = [  # the error model is api.errors; re-exported here for the transports and older imports
     "ApiError", "BadRequest", "Busy", "InvalidImage", "MutationsDisabled", "NotFound", "PayloadTooLarge",
-    "Unauthorized", "Unavailable", "UnsupportedMediaType", "accepted_parameters", "bearer_token", "check_id",
-    "parse_body", "parse_params", "validation_message", "MapQueries", "decode_image", "to_png",
+    "RequestTimeout", "Unauthorized", "Unavailable", "UnsupportedMediaType", "accepted_parameters", "bearer_token",
+    "check_id", "parse_body", "parse_params", "validation_message", "MapQueries", "decode_image", "to_png",
 ]
 
 log = logging.getLogger(__name__)
@@ -167,6 +168,7 @@ class MapQueries:
         self.max_image_bytes = int(_setting(settings, "max_lookup_image_bytes", DEFAULT_MAX_IMAGE_BYTES))
         self.max_image_pixels = int(_setting(settings, "max_lookup_image_pixels", DEFAULT_MAX_IMAGE_PIXELS))
         self.max_body_bytes = int(_setting(settings, "max_body_bytes", DEFAULT_MAX_BODY_BYTES))
+        self.body_timeout_s = float(_setting(settings, "body_timeout_s", 10.0))
         self.lookup_workers = int(_setting(settings, "lookup_workers", 2))
         self.admission = Admission(
             {"query": int(_setting(settings, "max_pending_queries", DEFAULT_MAX_PENDING["query"])),

@@ -378,6 +378,8 @@ class ApiSettings(_Section):
     lookup_workers: int = Field(2, ge=1, le=64, description="threads answering Zenoh lookups (the map queries have "
                                 "daemon.query_workers)")
     busy_retry_after_s: float = Field(1.0, gt=0.0, le=3600.0, description="Retry-After of a busy answer (s)")
+    body_timeout_s: float = Field(10.0, gt=0.0, le=600.0, description="HTTP: a request body not complete after "
+                                  "this long is refused with 408 (a trickling client holds an admission slot)")
     refusal_log_interval_s: float = Field(5.0, gt=0.0, description="at most one busy log line per interval")
 
 

@@ -3,6 +3,7 @@ over HTTP and Zenoh, with the resident memory of the process unchanged."""
 
 from __future__ import annotations
 
+import json
 import time
 
 import pytest
@@ -73,8 +74,6 @@ def http_server(rw_queries):
 def test_oversized_body_without_token_is_refused_before_reading(http_server, rw_queries, gen):
     """The issue's 200 MB label body without a token: 401 from the headers alone (the client sends 1 KiB of
     the declared 200 MB), with a token: 413 from Content-Length; chunked: 413 once past the cap."""
-    import json
-
     pid = gen.places[1]
     before = rss_mb()
     port, url = http_server.port, f"/api/v1/places/{pid}/label"
@@ -140,4 +139,26 @@ def test_busy_over_http_with_retry_after(rw_store, gen):
         assert q.admission.pending("lookup") == 0 and q.counts["busy"] == 1
     finally:
         gate.set()
+        srv.stop()
+
+
+def test_a_trickling_body_is_refused_and_frees_its_slot(rw_store, gen):
+    """A client that declares a body and never sends it: 408 after ``body_timeout_s``, its admission slot back."""
+    from api.http_transport import HttpServer
+
+    class Slow(Settings):
+        body_timeout_s = 0.5
+        max_pending_queries = 1
+
+    q = MapQueries(rw_store, None, Slow(port=0))
+    srv = HttpServer(q, Slow(port=0)).start()
+    try:
+        status, _, body = raw_http(srv.port, "PUT", f"/api/v1/places/{gen.places[0]}/label",
+                                   {"Authorization": "Bearer s3cret-operator-token", "Content-Length": "100"},
+                                   b'{"lab', timeout=10)
+        assert (status, json.loads(body)["error"]) == (408, "request_timeout")
+        assert q.admission.pending("query") == 0
+        status, _, _ = raw_http(srv.port, "GET", "/api/v1/places", timeout=10)
+        assert status == 200
+    finally:
         srv.stop()
