@@ -11,12 +11,13 @@ from .records import (
     NotFoundError,
     PatchEntry,
     PlaceRecord,
+    PlaceWordsRecord,
     RobotState,
     SchemaVersionError,
     SessionRecord,
     StorageError,
 )
-from .schema import EDGE_KINDS, FRAME_KINDS, SCHEMA_VERSION
+from .schema import EDGE_KINDS, FRAME_KINDS, SCHEMA_VERSION, WORD_STATES
 from .store import MapStore, open_map_store, open_map_store_from
 from .writer import Writer
 
@@ -24,6 +25,7 @@ __all__ = [
     "EDGE_KINDS",
     "FRAME_KINDS",
     "SCHEMA_VERSION",
+    "WORD_STATES",
     "EdgeRecord",
     "FrameRecord",
     "MapStore",
@@ -31,6 +33,7 @@ __all__ = [
     "PatchEntry",
     "PlaceGraph",
     "PlaceRecord",
+    "PlaceWordsRecord",
     "RobotState",
     "SchemaVersionError",
     "SessionRecord",

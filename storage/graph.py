@@ -127,6 +127,12 @@ class PlaceGraph:
             except nx.NetworkXNoPath:
                 return None
 
+    def hops_from(self, src: int, *, kinds: Iterable[str] | None = None) -> dict[int, int]:
+        """Fewest edges from ``src`` to every place it is joined to (itself 0; networkx BFS)."""
+        with self._lock:
+            self._need(src)
+            return dict(nx.single_source_shortest_path_length(self._view(kinds), src))
+
     def subgraph(self, *, robot: str | None = None, since: float | None = None, until: float | None = None,
                  kinds: Iterable[str] | None = None) -> nx.MultiGraph:
         """A copy of the places seen by ``robot`` / in [since, until] (same rule as ``MapStore.list_places``)
@@ -149,21 +155,34 @@ class PlaceGraph:
             return self._g.copy()
 
     # ------------------------------------------------------------------ export
+    def _word_attributes(self, g: nx.MultiGraph) -> dict[int, dict[str, Any]]:
+        with self._lock:
+            whole = g.number_of_nodes() == self._g.number_of_nodes()
+        return word_attributes(self._store, None if whole else list(g.nodes))
+
     def node_link(self, graph: nx.MultiGraph | None = None) -> dict[str, Any]:
-        """Node-link JSON (``networkx.node_link_data``, edges under ``"edges"``); robots as a list."""
+        """Node-link JSON (``networkx.node_link_data``, edges under ``"edges"``); robots as a list; each place's
+        ``words`` (best first) and ``description`` (``word_attributes``)."""
         g = self.to_networkx() if graph is None else graph
         data = nx.node_link_data(g, edges="edges")
-        for n in data["nodes"]:
-            n["robots"] = list(n.get("robots", ()))
+        add_words(data["nodes"], self._word_attributes(g))
         return data
 
     def write_graphml(self, path: str | Path | io.BufferedIOBase, graph: nx.MultiGraph | None = None) -> None:
-        """GraphML (``networkx.write_graphml``): missing values dropped, robots joined with commas."""
+        """GraphML (``networkx.write_graphml``): missing values dropped, robots joined with commas, the place's
+        words joined with ", " and its description (``word_attributes``)."""
         g = self.to_networkx() if graph is None else graph
+        words = self._word_attributes(g)
         out = nx.MultiGraph()
         for n, d in g.nodes(data=True):
             attrs = {k: v for k, v in d.items() if v is not None}
             attrs["robots"] = ",".join(d.get("robots", ()))
+            w = words.get(n)
+            if w is not None:
+                if w["words"]:
+                    attrs["words"] = ", ".join(w["words"])
+                if w["description"]:
+                    attrs["description"] = w["description"]
             out.add_node(n, **attrs)
         for u, v, k, d in g.edges(keys=True, data=True):
             out.add_edge(u, v, key=k, **{a: b for a, b in d.items() if b is not None})
@@ -176,3 +195,25 @@ class PlaceGraph:
 
     def node_link_json(self, graph: nx.MultiGraph | None = None) -> str:
         return json.dumps(self.node_link(graph))
+
+
+def word_attributes(store, place_ids: Iterable[int] | None = None) -> dict[int, dict[str, Any]]:
+    """Per place (None: every place) that has words: ``words``, its listed words best first, and
+    ``description``, their layout phrase (``semslam_core.place_words.listed`` / ``describe``), from one read."""
+    from semslam_core.place_words import LISTED_SCORE, describe, listed  # (OpenCV: only when exporting)
+
+    out: dict[int, dict[str, Any]] = {}
+    for pid, rec in store.place_words_of(place_ids, min_score=LISTED_SCORE).items():
+        scores = rec.scores()
+        hidden = [w for w, st in rec.states.items() if st == "hidden"]
+        out[pid] = {"words": [w for w, _s, _st in listed(scores, rec.states)], "description": describe(scores, hidden)}
+    return out
+
+
+def add_words(nodes: list[dict[str, Any]], words: dict[int, dict[str, Any]]) -> None:
+    """Node-link nodes in place: robots as a list, ``words`` (a list, empty without) and ``description``."""
+    for n in nodes:
+        n["robots"] = list(n.get("robots", ()))
+        w = words.get(n["id"], {})
+        n["words"] = list(w.get("words", ()))
+        n["description"] = w.get("description")

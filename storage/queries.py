@@ -21,6 +21,7 @@ from sqlalchemy.orm import Session as OrmSession
 from sqlalchemy.orm import undefer
 
 from . import schema as S  # noqa: N812  (S.Place, S.Frame, ... read like the tables)
+from . import words as _words
 from .convert import as_edge, as_frame, as_patch, as_place, as_robot_state
 from .engines import is_busy
 from .migrate import V1_REVISION
@@ -30,6 +31,7 @@ from .records import (
     NotFoundError,
     PatchEntry,
     PlaceRecord,
+    PlaceWordsRecord,
     RobotState,
     SessionRecord,
     StorageError,
@@ -87,6 +89,17 @@ class MapReads:
             return as_place(p, robots)
         return self._read(q)
 
+    def get_places(self, place_ids: list[int]) -> list[PlaceRecord]:
+        """The places of ``place_ids`` that exist, in the order given (one read)."""
+        def q(s: OrmSession) -> list[PlaceRecord]:
+            ids = [int(i) for i in place_ids]
+            found: dict[int, S.Place] = {}
+            for i in range(0, len(ids), 900):
+                found.update((p.id, p) for p in s.scalars(select(S.Place).where(S.Place.id.in_(ids[i : i + 900]))))
+            robots = robots_of(s, list(found))
+            return [as_place(found[i], robots.get(i, ())) for i in ids if i in found]
+        return self._read(q)
+
     def list_places(self, *, robot: str | None = None, label: str | None = None, since: float | None = None,
                     until: float | None = None, limit: int | None = None, offset: int = 0,
                     newest_first: bool = False) -> list[PlaceRecord]:
@@ -110,6 +123,31 @@ class MapReads:
         def q(s: OrmSession) -> int:
             stmt = place_filter(select(func.count()).select_from(S.Place), robot, label, since, until)
             return int(s.scalar(stmt))
+        return self._read(q)
+
+    def place_words(self, place_id: int) -> PlaceWordsRecord:
+        """A place's words (totals, described frames, operator states); ``NotFoundError`` for no such place."""
+        def q(s: OrmSession) -> PlaceWordsRecord:
+            frames = s.scalar(select(S.Place.word_frames).where(S.Place.id == place_id))
+            if frames is None:
+                raise NotFoundError(f"no place {place_id}")
+            return _words.words_of(s, [place_id]).get(place_id) or PlaceWordsRecord(place_id, int(frames), {}, {})
+        return self._read(q)
+
+    def place_words_of(self, place_ids=None, *, min_score: float = 0.0) -> dict[int, PlaceWordsRecord]:
+        """The words of many places (None: all) in one read; ``min_score``: only words scoring at least that
+        (and those with an operator state). Places without words are absent."""
+        return self._read(lambda s: _words.words_of(s, place_ids, min_score))
+
+    def search_places_by_words(self, words: list[str], *, min_score: float, robot: str | None = None,
+                               label: str | None = None, since: float | None = None, until: float | None = None,
+                               limit: int | None = None, offset: int = 0) -> tuple[list[tuple[int, float]], int]:
+        """Places matching all ``words`` (``storage.words.search``: pinned, scored at least ``min_score`` and
+        not hidden, or in the operator label), best first, with the other ``list_places`` filters: ``(place id,
+        match score)`` rows and the number of matching places."""
+        def q(s: OrmSession):
+            return _words.search(s, words, min_score=min_score, limit=limit, offset=offset,
+                                 place_filter=lambda st: place_filter(st, robot, label, since, until))
         return self._read(q)
 
     def get_frame(self, frame_id: int, *, vectors: bool = True, thumbnail: bool = True) -> FrameRecord:

@@ -122,3 +122,20 @@ class SessionRecord:
     robot_id: str
     started: float
     ended: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class PlaceWordsRecord:
+    """A place's words as stored: ``totals`` (word -> sum of its frames' scores) over ``frames`` described
+    frames, and the operator's ``states`` (word -> ``pinned`` / ``hidden``)."""
+
+    place_id: int
+    frames: int
+    totals: dict[str, float]
+    states: dict[str, str]
+
+    def scores(self) -> dict[str, float]:
+        """word -> mean frame score (``total / frames``); empty before the first described frame."""
+        if self.frames <= 0:
+            return {}
+        return {w: t / self.frames for w, t in self.totals.items() if t > 0}

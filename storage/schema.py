@@ -13,7 +13,8 @@ Tables (after RTAB-Map's Node / Link / Admin split):
 | ``change_counter`` | one row: the map's change counter (bumped once per committed write transaction) |
 | ``robot`` | robots, with where each one was last (place, frame, sequence number) |
 | ``session`` | every run of a robot (started, ended) |
-| ``place`` | graph nodes: first / last seen, visit count, reference frame, operator label and note |
+| ``place`` | graph nodes: first / last seen, visit count, reference frame, operator label and note, frames described |
+| ``place_word`` | place words: per place and word, the sum of its frames' scores and the operator's pin / hide |
 | ``place_robot`` | which robots saw a place |
 | ``frame`` | kept frames (keyframes + sampled): category grid, semantic descriptor, thumbnail |
 | ``frame_vector`` | retrieval vectors of a frame, one row per channel (opaque bytes; new channels need no migration) |
@@ -107,6 +108,27 @@ class Place(Base):
     label: Mapped[str | None] = mapped_column(String(256), nullable=True, index=True)
     note: Mapped[str | None] = mapped_column(Text, nullable=True)
     rev: Mapped[int] = mapped_column(_Id, default=0)
+    #: frames whose place words were added (a word's score is its place_word.total / word_frames)
+    word_frames: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
+
+
+WORD_STATES = ("pinned", "hidden")
+
+
+class PlaceWord(Base):
+    """One word of a place: ``total`` is the sum of its frames' scores (incremented per frame, so the score
+    ``total / place.word_frames`` is the mean without re-reading frames); ``state`` the operator's ``pinned`` /
+    ``hidden`` (NULL: automatic)."""
+
+    __tablename__ = "place_word"
+    __table_args__ = (
+        Index("ix_place_word_word", "word", "place_id"),
+        CheckConstraint("state IS NULL OR state IN ('pinned', 'hidden')", name="ck_place_word_state"),
+    )
+    place_id: Mapped[int] = mapped_column(ForeignKey("place.id", ondelete="CASCADE"), primary_key=True)
+    word: Mapped[str] = mapped_column(String(64), primary_key=True)
+    total: Mapped[float] = mapped_column(Float, default=0.0, server_default="0")
+    state: Mapped[str | None] = mapped_column(String(8), nullable=True)
 
 
 class PlaceRobot(Base):

@@ -316,6 +316,10 @@ class MapStore(MapReads):
         with self.write() as w:
             w.set_note(place_id, note)
 
+    def set_word_state(self, place_id: int, word: str, state: str | None) -> None:
+        with self.write() as w:
+            w.set_word_state(place_id, word, state)
+
     def add_operator_edge(self, src: int, dst: int, *, note: str | None = None, score: float | None = None) -> int:
         with self.write() as w:
             return w.add_edge(src, dst, "operator", score=score, note=note)

@@ -17,6 +17,7 @@ from sqlalchemy import case, delete, func, select, update
 from sqlalchemy.orm import Session as OrmSession
 
 from . import schema as S  # noqa: N812  (S.Place, S.Frame, ... read like the tables)
+from . import words as _words
 from .records import FrameRecord, NotFoundError, StorageError
 from .state_codec import split_state
 
@@ -200,6 +201,16 @@ class Writer:
         p = self._place(place_id)
         p.note = note or None
         p.rev = rev
+
+    # -- place words (storage.words)
+    def add_place_words(self, place_id: int, scores: dict[str, float]) -> None:
+        """One described frame of the place: its word scores (``semslam_core.place_words``, each in [0, 1]) are
+        added to the place's totals and its ``word_frames`` counts one more (increments in the database)."""
+        _words.add_scores(self, place_id, scores)
+
+    def set_word_state(self, place_id: int, word: str, state: str | None) -> None:
+        """The operator pins (``"pinned"``) or hides (``"hidden"``) a word of a place; None: automatic again."""
+        _words.set_state(self, place_id, word, state)
 
     # -- frames
     def add_frame(self, frame: FrameRecord) -> int:

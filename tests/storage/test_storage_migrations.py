@@ -20,7 +20,15 @@ from alembic.autogenerate import compare_metadata
 from alembic.runtime.migration import MigrationContext
 from sqlalchemy.pool import NullPool
 
-from storage import FrameRecord, SchemaVersionError, StorageError, migrate, open_map_store, open_map_store_from
+from storage import (
+    FrameRecord,
+    PlaceWordsRecord,
+    SchemaVersionError,
+    StorageError,
+    migrate,
+    open_map_store,
+    open_map_store_from,
+)
 from storage import schema as S  # noqa: N812
 from storage.state_codec import split_state
 
@@ -101,11 +109,18 @@ def check_v1_data(store, ids: dict[str, int]) -> None:
     assert store.robot_state("r1").last_frame_id == ids["f3"]
     assert [r for _f, _p, r in store.iter_retrieval_vectors("orb")] == [b"vec0", b"vec1", b"vec2"]
     assert store.current_rev() == 3
+    # 0002 place words: the old places have none yet (word_frames 0) and gain them with their next frames
+    assert store.place_words(ids["p1"]) == PlaceWordsRecord(ids["p1"], 0, {}, {})
+    assert store.place_words_of() == {} and store.search_places_by_words(["red"], min_score=0.2) == ([], 0)
     with store.write() as w:
         pid = w.add_place("r1", 4.0)
         fid = w.add_frame(FrameRecord(robot_id="r1", seq=3, stamp=4.0, place_id=pid, vectors={"orb": b"v"}))
         w.add_edge(ids["p2"], pid, "traversal")
+        w.add_place_words(ids["p1"], {"red": 0.5})
     assert pid > ids["p2"] and fid > ids["f3"] and store.current_rev() == 4
+    assert store.place_words(ids["p1"]).scores() == {"red": 0.5}
+    store.set_word_state(ids["p2"], "blue", "pinned")
+    assert store.search_places_by_words(["red"], min_score=0.2) == ([(ids["p1"], 0.5)], 1)
 
 
 def _fingerprint(url: str) -> tuple | None:
