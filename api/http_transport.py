@@ -48,6 +48,7 @@ from .models import (
     PlaceDetail,
     PlaceList,
     PlacesQuery,
+    WordUpdate,
 )
 from .query import (
     ApiError,
@@ -280,6 +281,13 @@ def create_app(queries: MapQueries, settings: Any = None) -> FastAPI:
     @limits(mutation=True)
     def set_note(place_id: PlaceId, update: NoteUpdate, tok: Token) -> Response:
         return _j(queries.set_note(place_id, update, tok))
+
+    @app.put(f"{PREFIX}/places/{{place_id}}/words", response_model=PlaceDetail, responses=_ERRORS,
+             tags=["operator"])
+    def set_word(place_id: PlaceId, update: WordUpdate, tok: Token) -> Response:
+        """Pin (always listed, matches with score 1), hide (never listed, never matches) or give back to the
+        frames (``auto``) one word of a place."""
+        return _j(queries.set_word_state(place_id, update, tok))
 
     @app.post(f"{PREFIX}/links", response_model=Link, status_code=201, responses={
         **_ERRORS, 200: {"model": Link, "description": "the link existed already (idempotent re-post)"}},

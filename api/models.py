@@ -11,6 +11,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from semslam_core.place_words import BRIGHTNESS, COLOURS, REGIONS, TEXTURES, normalise_word
+
 API_VERSION = "v1"
 
 EdgeKind = Literal["traversal", "revisit", "operator"]
@@ -28,6 +30,29 @@ Offset = Annotated[int, Field(ge=0, le=MAX_ID)]
 #: unix time in seconds: finite only (NaN / inf are refused)
 UnixTime = Annotated[float, Field(allow_inf_nan=False)]
 Filter = Annotated[str, Field(max_length=MAX_FILTER_CHARS)]
+#: most words in one word search / path target (they must all match)
+MAX_QUERY_WORDS = 8
+WordState = Literal["auto", "pinned", "hidden"]
+WORDS_HELP = (f"a colour ({', '.join(COLOURS)}), texture ({', '.join(TEXTURES)}) or {' / '.join(BRIGHTNESS)}, "
+              f"optionally with a region ({', '.join(REGIONS)}): 'red', 'grey floor', 'striped walls'")
+
+
+def _word_list(value: Any) -> Any:
+    """``word`` / ``target_word`` parameters: comma-separated (and, over HTTP, repeated) words, normalised onto the
+    vocabulary (``semslam_core.place_words.normalise_word``: case, spacing, 'gray' -> 'grey')."""
+    if value is None:
+        return None
+    items = [value] if isinstance(value, str) else list(value)
+    words = []
+    for item in items:
+        if not isinstance(item, str):
+            raise ValueError(f"words are strings, got {type(item).__name__}")
+        words += [w for w in (part.strip() for part in item.split(",")) if w]
+    if not words:
+        raise ValueError(f"give at least one word: {WORDS_HELP}")
+    if len(words) > MAX_QUERY_WORDS:
+        raise ValueError(f"at most {MAX_QUERY_WORDS} words, got {len(words)}")
+    return list(dict.fromkeys(normalise_word(w) for w in words))
 
 
 class _In(BaseModel):
@@ -68,6 +93,22 @@ class PlaceSummary(_Out):
     first_seen: float = Field(description="unix time (s) of the first frame in this place")
     last_seen: float = Field(description="unix time (s) of the last frame in this place")
     reference_frame_id: int | None = Field(None, description="the place's reference frame (thesis 4.1.1)")
+    words: list[str] = Field(default_factory=list, description="the place's words, best first (operator-pinned "
+                             "first, hidden ones left out); see the place's word_scores")
+    description: str | None = Field(None, description="layout phrase from the words, e.g. 'red above, grey floor'; "
+                                    "the operator label, when set, names the place")
+    score: float | None = Field(None, description="word searches only: how well the place matches the words "
+                                "(the lowest of their scores; 1 for a pinned word or one in the label)")
+
+
+class PlaceWord(_Out):
+    """One word of a place (``semslam_core.place_words``)."""
+
+    word: str
+    score: float = Field(description="mean over the place's described frames of the word's frame score, in [0, 1]")
+    kind: Literal["colour", "texture", "brightness"]
+    region: Literal["ceiling", "walls", "floor"] | None = Field(None, description="None: the whole frame")
+    state: WordState = Field(description="auto (from the frames), pinned or hidden (by an operator)")
 
 
 class PlaceList(_Out):
@@ -103,6 +144,9 @@ class PlaceDetail(PlaceSummary):
     frames: int = Field(description="stored frames of the place")
     recent_frames: list[FrameRef] = Field(description="newest stored frames, at most 10")
     has_thumbnail: bool
+    word_frames: int = Field(0, description="frames the place's words were computed from")
+    word_scores: list[PlaceWord] = Field(default_factory=list, description="the listed words with their scores, "
+                                         "then the hidden ones")
 
 
 # ----------------------------------------------------------------------------------------------- graph
@@ -117,6 +161,8 @@ class GraphNode(BaseModel):
     robots: list[str] = Field(default_factory=list)
     first_seen: float | None = None
     last_seen: float | None = None
+    words: list[str] | None = Field(None, description="the place's words, best first")
+    description: str | None = None
     x: float | None = None
     y: float | None = None
 
@@ -152,7 +198,10 @@ class PathStep(_Out):
 class PathResult(_Out):
     api_version: str = API_VERSION
     source: int
-    target: int
+    target: int = Field(description="the target place (with target_word: the best-matching place reachable from "
+                        "the source, else the best match overall and found false)")
+    target_word: list[str] | None = Field(None, description="the words the target was chosen by")
+    target_score: float | None = Field(None, description="with target_word: the target's match score")
     found: bool
     hops: int | None = Field(None, description="edges on the path; None when the places are not joined")
     places: list[int]
@@ -200,6 +249,19 @@ class LinkCreate(_In):
         return self
 
 
+class WordUpdate(_In):
+    """An operator's decision on one word of a place: ``pinned`` (always listed, matches with score 1),
+    ``hidden`` (never listed, never matches) or ``auto`` (from the frames again)."""
+
+    word: str = Field(max_length=64, description=WORDS_HELP)
+    state: WordState
+
+    @field_validator("word", mode="after")
+    @classmethod
+    def _known(cls, value: str) -> str:
+        return normalise_word(value)
+
+
 class Link(_Out):
     api_version: str = API_VERSION
     id: int
@@ -235,9 +297,23 @@ class PlacesQuery(_In):
     label: Filter | None = Field(None, description="only places with exactly this label")
     since: UnixTime | None = Field(None, description="seen at or after this unix time (s)")
     until: UnixTime | None = Field(None, description="seen at or before this unix time (s)")
+    word: list[Filter] | None = Field(None, description="only places with all these words (comma-separated or "
+                                      "repeated), ranked by score: " + WORDS_HELP)
     limit: int = Field(100, ge=1, le=10000)
     offset: Offset = 0
-    newest_first: bool = Field(False, description="order by last_seen, newest first (default: by id)")
+    newest_first: bool = Field(False, description="order by last_seen, newest first (default: by id; with word: "
+                               "by score)")
+
+    @field_validator("word", mode="before")
+    @classmethod
+    def _words(cls, value: Any) -> Any:
+        return _word_list(value)
+
+    @model_validator(mode="after")
+    def _order(self) -> PlacesQuery:
+        if self.word and self.newest_first:
+            raise ValueError("newest_first and word exclude each other: a word search is ranked by score")
+        return self
 
 
 class GraphQuery(_In):
@@ -252,8 +328,21 @@ class GraphQuery(_In):
 
 class PathQuery(_In):
     source: Id
-    target: Id
+    target: Id | None = Field(None, description="the target place (or give target_word)")
+    target_word: list[Filter] | None = Field(None, description="instead of target: the best-matching place with "
+                                             "all these words that the source can reach (" + WORDS_HELP + ")")
     kinds: Filter | None = Field(None, description="comma-separated edge kinds to walk (default: traversal,revisit)")
+
+    @field_validator("target_word", mode="before")
+    @classmethod
+    def _words(cls, value: Any) -> Any:
+        return _word_list(value)
+
+    @model_validator(mode="after")
+    def _one_target(self) -> PathQuery:
+        if (self.target is None) == (self.target_word is None):
+            raise ValueError("give exactly one of target (a place id) and target_word")
+        return self
 
 
 class LookupQuery(_In):

@@ -18,8 +18,10 @@ import cv2
 import networkx as nx
 import numpy as np
 
+from semslam_core.place_words import LISTED_SCORE
 from storage import NotFoundError as StoreNotFound
 from storage import StorageError
+from storage.graph import add_words, word_attributes
 
 from .errors import (
     ApiError,
@@ -64,7 +66,9 @@ from .models import (
     PlaceList,
     PlacesQuery,
     PlaceSummary,
+    WordUpdate,
 )
+from .place_words import summary_words, word_scores, word_target
 
 __all__ = [  # the error model is api.errors; re-exported here for the transports and older imports
     "ApiError", "BadRequest", "Busy", "InvalidImage", "MutationsDisabled", "NotFound", "PayloadTooLarge",
@@ -144,9 +148,11 @@ def _kinds(text: str | None, default: tuple[str, ...] | None) -> tuple[str, ...]
     return kinds
 
 
-def _summary(p) -> dict[str, Any]:
-    return {"id": p.id, "robots": list(p.robots), "label": p.label, "note": p.note, "visits": p.visit_count,
-            "first_seen": p.first_seen, "last_seen": p.last_seen, "reference_frame_id": p.reference_frame_id}
+def _summary(p, words=None) -> dict[str, Any]:
+    """PlaceSummary fields of a place record and its ``storage.PlaceWordsRecord`` (None: no words yet)."""
+    out = {"id": p.id, "robots": list(p.robots), "label": p.label, "note": p.note, "visits": p.visit_count,
+           "first_seen": p.first_seen, "last_seen": p.last_seen, "reference_frame_id": p.reference_frame_id}
+    return out if words is None else {**out, **summary_words(words)}
 
 
 # ----------------------------------------------------------------------------------------------- queries
@@ -228,10 +234,19 @@ class MapQueries:
         if q.since is not None and q.until is not None and q.since > q.until:
             raise BadRequest(f"since ({q.since}) is after until ({q.until})")
         filters = {"robot": q.robot, "label": q.label, "since": q.since, "until": q.until}
-        places = self.store.list_places(**filters, limit=q.limit, offset=q.offset, newest_first=q.newest_first)
-        total = self.store.count_places(**filters)
+        scores: dict[int, float] = {}
+        if q.word:
+            found, total = self.store.search_places_by_words(q.word, min_score=LISTED_SCORE, **filters,
+                                                             limit=q.limit, offset=q.offset)
+            scores = dict(found)
+            places = self.store.get_places([pid for pid, _s in found])
+        else:
+            places = self.store.list_places(**filters, limit=q.limit, offset=q.offset, newest_first=q.newest_first)
+            total = self.store.count_places(**filters)
+        words = self.store.place_words_of([p.id for p in places], min_score=LISTED_SCORE) if places else {}
         return PlaceList(total=total, offset=q.offset, limit=q.limit,
-                         places=[PlaceSummary(**_summary(p)) for p in places])
+                         places=[PlaceSummary(**_summary(p, words.get(p.id)), score=scores.get(p.id))
+                                 for p in places])
 
     def place(self, place_id: int) -> PlaceDetail:
         p = self._place(place_id)
@@ -247,8 +262,10 @@ class MapQueries:
         frames = self.store.frames_of_place(p.id, newest_first=True)
         recent = [FrameRef(id=f.id, robot_id=f.robot_id, seq=f.seq, stamp=f.stamp, kind=f.kind,
                            similarity=f.similarity, source=f.source) for f in frames[:10]]
-        return PlaceDetail(**_summary(p), neighbours=neighbours, frames=len(frames), recent_frames=recent,
-                           has_thumbnail=self._thumbnail_frame(p) is not None)
+        words = self.store.place_words(p.id)
+        return PlaceDetail(**_summary(p, words), neighbours=neighbours, frames=len(frames), recent_frames=recent,
+                           has_thumbnail=self._thumbnail_frame(p) is not None, word_frames=words.frames,
+                           word_scores=word_scores(words))
 
     def _subgraph(self, q: GraphQuery) -> nx.MultiGraph:
         kinds = _kinds(q.kinds, None)
@@ -285,11 +302,10 @@ class MapQueries:
                          "places": sub.number_of_nodes(), "edges": sub.number_of_edges()}
         return NodeLinkGraph.model_validate(data)
 
-    @staticmethod
-    def _node_link(sub: nx.MultiGraph) -> dict[str, Any]:
+    def _node_link(self, sub: nx.MultiGraph) -> dict[str, Any]:
         data = nx.node_link_data(sub, edges="edges")
-        for n in data["nodes"]:
-            n["robots"] = list(n.get("robots", ()))
+        whole = sub.number_of_nodes() == len(self.store.graph())
+        add_words(data["nodes"], word_attributes(self.store, None if whole else list(sub.nodes)))
         return data
 
     def graphml(self, q: GraphQuery | None = None) -> str:
@@ -309,25 +325,34 @@ class MapQueries:
         return pos
 
     def path(self, q: PathQuery) -> PathResult:
-        """Fewest-edges path (networkx BFS over the place graph) over traversal and revisit edges by default."""
+        """Fewest-edges path (networkx BFS over the place graph) over traversal and revisit edges by default, to
+        ``target`` or to the best-matching place of ``target_word`` (``_word_target``)."""
         kinds = _kinds(q.kinds, DEFAULT_PATH_KINDS)
         self._place(q.source, "source")
-        self._place(q.target, "target")
         g = self._graph()
+        extra: dict[str, Any] = {}
+        if q.target_word:
+            try:
+                target, score = word_target(self.store, g, q.source, q.target_word, kinds)
+            except LookupError as exc:
+                raise NotFound(str(exc)) from None
+            extra = {"target_word": q.target_word, "target_score": score}
+        else:
+            target = self._place(q.target, "target").id
         try:
-            nodes = g.shortest_path(q.source, q.target, kinds=kinds)
+            nodes = g.shortest_path(q.source, target, kinds=kinds)
         except StoreNotFound as exc:
             raise NotFound(str(exc)) from None
         if nodes is None:
-            return PathResult(source=q.source, target=q.target, found=False, hops=None, places=[], steps=[],
-                              kinds=list(kinds))
+            return PathResult(source=q.source, target=target, found=False, hops=None, places=[], steps=[],
+                              kinds=list(kinds), **extra)
         steps = []
         for u, v in zip(nodes, nodes[1:], strict=False):
             cands = [e for e in g.edges_of(u) if {e["src"], e["dst"]} == {u, v} and e["kind"] in kinds]
             cands.sort(key=lambda e: (kinds.index(e["kind"]), e["id"]))
             steps.append(PathStep(source=u, target=v, edge_id=cands[0]["id"], kind=cands[0]["kind"]))
-        return PathResult(source=q.source, target=q.target, found=True, hops=len(nodes) - 1, places=nodes,
-                          steps=steps, kinds=list(kinds))
+        return PathResult(source=q.source, target=target, found=True, hops=len(nodes) - 1, places=nodes,
+                          steps=steps, kinds=list(kinds), **extra)
 
     # ------------------------------------------------------------------ images
     def _thumbnail_frame(self, p) -> int | None:
@@ -449,6 +474,13 @@ class MapQueries:
         self.authorize(token)
         self._place(place_id)
         self.store.set_label(int(place_id), update.label or None)
+        return self.place(place_id)
+
+    def set_word_state(self, place_id: int, update: WordUpdate, token: str | None) -> PlaceDetail:
+        """An operator pins or hides a word of a place (``auto``: from the frames again)."""
+        self.authorize(token)
+        self._place(place_id)
+        self.store.set_word_state(int(place_id), update.word, None if update.state == "auto" else update.state)
         return self.place(place_id)
 
     def set_note(self, place_id: int, update: NoteUpdate, token: str | None) -> PlaceDetail:

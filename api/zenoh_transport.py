@@ -14,17 +14,18 @@ JPEG / PNG / WebP bytes); a mutation's bearer token is the query's attachment (`
 Keys (see ``ROUTES``)::
 
     semslam/v1/map/info                              counts, whether mutations / lookups are available
-    semslam/v1/map/places                            ?robot ?label ?since ?until ?limit ?offset ?newest_first
+    semslam/v1/map/places                            ?robot ?label ?since ?until ?word ?limit ?offset ?newest_first
     semslam/v1/map/places/<id>                       detail: visits, first/last seen, neighbours, frames
     semslam/v1/map/places/<id>/thumbnail             PNG
     semslam/v1/map/places/<id>/reconstruction        PNG (from patch memory, thesis 5.2)
     semslam/v1/map/places/<id>/label                 mutation, body {"label": ...}
     semslam/v1/map/places/<id>/note                  mutation, body {"note": ...}
+    semslam/v1/map/places/<id>/words                 mutation, body {"word": ..., "state": pinned|hidden|auto}
     semslam/v1/map/links/add                         mutation, body {"source", "target", "note"}
     semslam/v1/map/links/<id>/remove                 mutation
     semslam/v1/map/graph                             ?robot ?since ?until ?around ?hops ?kinds ?layout; node-link
     semslam/v1/map/graph/graphml                     same parameters; GraphML
-    semslam/v1/map/path                              ?source ?target ?kinds
+    semslam/v1/map/path                              ?source ?target | ?target_word ?kinds
     semslam/v1/loop/lookup                           body: JPEG/PNG, or ?frame_id; ?k
 """
 
@@ -41,7 +42,16 @@ from typing import Any
 import zenoh
 from pydantic import BaseModel
 
-from .models import GraphQuery, LabelUpdate, LinkCreate, LookupQuery, NoteUpdate, PathQuery, PlacesQuery
+from .models import (
+    GraphQuery,
+    LabelUpdate,
+    LinkCreate,
+    LookupQuery,
+    NoteUpdate,
+    PathQuery,
+    PlacesQuery,
+    WordUpdate,
+)
 from .query import (
     ApiError,
     BadRequest,
@@ -76,6 +86,7 @@ ROUTES: list[tuple[re.Pattern[str], str]] = [
     (re.compile(rf"map/places/{_ID}/reconstruction"), "reconstruction"),
     (re.compile(rf"map/places/{_ID}/label"), "label"),
     (re.compile(rf"map/places/{_ID}/note"), "note"),
+    (re.compile(rf"map/places/{_ID}/words"), "words"),
     (re.compile(r"map/links/add"), "link_add"),
     (re.compile(rf"map/links/{_ID}/remove"), "link_remove"),
     (re.compile(r"map/graph"), "graph"),
@@ -83,14 +94,14 @@ ROUTES: list[tuple[re.Pattern[str], str]] = [
     (re.compile(r"map/path"), "path"),
     (re.compile(r"loop/lookup"), "lookup"),
 ]
-MUTATIONS = frozenset({"label", "note", "link_add", "link_remove"})
+MUTATIONS = frozenset({"label", "note", "words", "link_add", "link_remove"})
 #: key expressions of the read-only keys and of the mutations (access control rules are built from these)
 READ_KEYS = tuple(f"{PREFIX}{k}" for k in (
     "map/info", "map/places", "map/places/*", "map/places/*/thumbnail", "map/places/*/reconstruction", "map/graph",
     "map/graph/graphml", "map/path", "loop/lookup"))
 MUTATION_KEYS = tuple(f"{PREFIX}{k}" for k in (
-    "map/places/*/label", "map/places/*/note", "map/links/add", "map/links/*/remove"))
-KEYS_HELP = ("map/info, map/places, map/places/<id>[/thumbnail|/reconstruction|/label|/note], map/links/add, "
+    "map/places/*/label", "map/places/*/note", "map/places/*/words", "map/links/add", "map/links/*/remove"))
+KEYS_HELP = ("map/info, map/places, map/places/<id>[/thumbnail|/reconstruction|/label|/note|/words], map/links/add, "
              "map/links/<id>/remove, map/graph[/graphml], map/path, loop/lookup")
 
 
@@ -332,6 +343,11 @@ class ZenohQueryServer:
         self._no_params(params)
         self.queries.authorize(token)
         return _json(self.queries.set_note(pid, parse_body(NoteUpdate, payload), token))
+
+    def _h_words(self, *, pid, params, payload, token) -> Reply:
+        self._no_params(params)
+        self.queries.authorize(token)
+        return _json(self.queries.set_word_state(pid, parse_body(WordUpdate, payload), token))
 
     def _h_link_add(self, *, pid, params, payload, token) -> Reply:
         self._no_params(params)

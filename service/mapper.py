@@ -15,7 +15,9 @@ Per frame (one storage transaction):
 5. keyframes: every frame that starts a place or is a verified revisit, plus every ``storage.frame_sample_every``-th
    other frame (0: none), stored with their retrieval vectors and added to the retrieval index;
 6. short-term memory (ART state) and the visual vocabulary are saved (changed row blocks only), long-term memory
-   (patch memory) gets the best-fit patches of the categories the semantic description uses (thesis 3.1.2).
+   (patch memory) gets the best-fit patches of the categories the semantic description uses (thesis 3.1.2);
+7. place words: the frame's word scores (semslam_core.place_words, computed before the lock) are added to its
+   place's (storage increments, whatever the frame's kind).
 
 On start the ART network, patch memory, visual vocabulary and retrieval index are restored from the store, and
 each robot's current place / reference frame from its robot state, so a restart continues the same map.
@@ -41,6 +43,7 @@ from semslam_core.patch_memory import PatchMemory, PatchRecord
 from semslam_core.patch_signature import SignatureConfig, patch_signatures
 from semslam_core.pipeline import CoreConfig, FrameDescription, SemanticPipeline
 from semslam_core.place_recognition import FilterConfig
+from semslam_core.place_words import analysis_image, as_dict, frame_words
 from semslam_core.retrieval_descriptor import (
     FeatureConfig,
     FeatureExtractor,
@@ -136,6 +139,8 @@ class _Prepared:
     thumbnail: bytes | None
     nearest: tuple | None  # VisualVocabulary.snapshot_nearest of the ORB descriptors
     ms: float  # time spent
+    words: dict[str, float] | None = None  # place words of the frame (semslam_core.place_words)
+    words_ms: float = 0.0  # time spent on them (included in ms)
 
 
 @dataclass
@@ -290,9 +295,10 @@ class Mapper:
         return desc
 
     # ------------------------------------------------------------------ per frame
-    def _prepare(self, image: np.ndarray, thumbnail: bool) -> _Prepared:
-        """Patch signatures, ORB features, gradient grid and thumbnail of a frame: pure functions of the image,
-        computed outside the lock so that two robots' frames (or a lookup) overlap on two cores."""
+    def _prepare(self, image: np.ndarray, thumbnail: bool, words: bool = False) -> _Prepared:
+        """Patch signatures, ORB features, gradient grid, thumbnail and (``words``) place words of a frame: pure
+        functions of the image, computed outside the lock so that two robots' frames (or a lookup) overlap on two
+        cores. The words' analysis image (160 px wide) is also the thumbnail's source at that width."""
         t = time.perf_counter()
         image = check_frame(image)
         ext = getattr(self._local, "extractor", None)
@@ -302,9 +308,17 @@ class Mapper:
         feats = ext.features(image)
         grad = ext.gradient(image)
         hog = ext.hog(image)
-        thumb = self._thumbnail(image) if thumbnail else None
+        scores, small, words_ms = None, image, 0.0
+        if words:
+            tw = time.perf_counter()
+            small = analysis_image(image, self.core.grid)
+            scores = as_dict(frame_words(small, self.core.grid))
+            words_ms = (time.perf_counter() - tw) * 1e3
+        width = self.settings.revisit.thumbnail_width
+        thumb = self._thumbnail(small if small.shape[1] == width else image) if thumbnail else None
         near = self.detector.vocabulary.snapshot_nearest(feats.descriptors) if len(feats) else None
-        return _Prepared(image, sig, feats, grad, hog, thumb, near, (time.perf_counter() - t) * 1e3)
+        return _Prepared(image, sig, feats, grad, hog, thumb, near, (time.perf_counter() - t) * 1e3, scores,
+                         words_ms)
 
     def _describe(self, sig: np.ndarray, learn: bool) -> FrameDescription:
         """``SemanticPipeline.describe_frame`` from precomputed patch signatures: Fuzzy ART (learning online unless
@@ -329,7 +343,7 @@ class Mapper:
         if self.localizes(robot_id):
             return self.localize(robot_id, image, seq, stamp)
 
-        prep = self._prepare(image, thumbnail=True)
+        prep = self._prepare(image, thumbnail=True, words=True)
         image = prep.image
         patches = patch_view(to_bgr_uint8(image), self.core.grid)
         with self._lock:
@@ -378,6 +392,8 @@ class Mapper:
                 else:
                     w.touch_place(place_id, stamp, robot_id=robot_id, visit=(revisit is not None
                                                                             and place_id != prev_place))
+                if prep.words is not None:
+                    w.add_place_words(place_id, prep.words)
                 if keep:
                     rec = FrameRecord(robot_id=robot_id, seq=int(seq), stamp=float(stamp), place_id=place_id,
                                       session_id=rob.session_id, kind=kind_frame,
@@ -425,6 +441,7 @@ class Mapper:
         timings = dict(desc.timings_ms)
         timings.update({"prepare": prep.ms, "describe": (t1 - t0) * 1e3, "vectors": (t2 - t1) * 1e3,
                         "revisit": (t3 - t2) * 1e3, "store": (t4 - t3) * 1e3, "total": prep.ms + (t4 - t0) * 1e3})
+        timings["words"] = prep.words_ms  # part of "prepare"
         return FrameOutcome(robot_id, int(seq), float(stamp), int(place_id), new_place, float(decision.similarity),
                             frame_id, revisit, candidates, timings, kind_frame if frame_id is not None else None)
 

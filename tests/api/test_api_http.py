@@ -21,9 +21,9 @@ from .conftest import TOKEN, Settings
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 
 
-PLACES = " (accepted parameters: robot, label, since, until, limit, offset, newest_first)"
+PLACES = " (accepted parameters: robot, label, since, until, word, limit, offset, newest_first)"
 GRAPH = " (accepted parameters: robot, since, until, around, hops, kinds, layout)"
-PATH = " (accepted parameters: source, target, kinds)"
+PATH = " (accepted parameters: source, target, target_word, kinds)"
 LOOKUP = " (accepted parameters: frame_id, k)"
 
 
@@ -226,11 +226,11 @@ def test_path(client, gen):
     assert with_op["hops"] == 1 and with_op["steps"][0]["edge_id"] == gen.edges["operator"][0]
     none = client.get("/api/v1/path", params={"source": a, "target": gen.places[2], "kinds": "operator"}).json()
     assert none == {"api_version": "v1", "source": a, "target": gen.places[2], "found": False, "hops": None,
-                    "places": [], "steps": [], "kinds": ["operator"]}
+                    "places": [], "steps": [], "kinds": ["operator"], "target_word": None, "target_score": None}
 
 
 @pytest.mark.parametrize(("params", "status", "error", "message"), [
-    ({"source": 1}, 400, "bad_request", "target: Field required" + PATH),
+    ({"source": 1}, 400, "bad_request", "give exactly one of target (a place id) and target_word" + PATH),
     ({"source": "x", "target": 2}, 400, "bad_request", "source: Input should be a valid integer, unable to parse "
                                                        "string as an integer (got 'x')" + PATH),
     ({"source": 1, "target": 2**63}, 400, "bad_request", "target: Input should be less than or equal to "

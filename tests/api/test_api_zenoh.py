@@ -125,11 +125,11 @@ def test_same_answers_as_http(z, ro_queries, gen):
 @pytest.mark.parametrize(("selector", "error"), [
     ("semslam/v1/map/places?limit=abc",
      err(400, "bad_request", "limit: Input should be a valid integer, unable to parse string as an integer "
-                             "(got 'abc') (accepted parameters: robot, label, since, until, limit, offset, "
-                             "newest_first)")),
-    ("semslam/v1/map/places?limt=3",
-     err(400, "bad_request", "unknown parameter 'limt' (accepted parameters: robot, label, since, until, limit, "
+                             "(got 'abc') (accepted parameters: robot, label, since, until, word, limit, "
                              "offset, newest_first)")),
+    ("semslam/v1/map/places?limt=3",
+     err(400, "bad_request", "unknown parameter 'limt' (accepted parameters: robot, label, since, until, word, "
+                             "limit, offset, newest_first)")),
     ("semslam/v1/map/places?limit=3&robot=r1",
      err(400, "bad_request", "malformed selector parameters limit='3&robot=r1': separate parameters with ';', "
                              "not '&'")),
@@ -138,17 +138,20 @@ def test_same_answers_as_http(z, ro_queries, gen):
      err(400, "bad_request", "unknown parameter(s) verbose: this key takes none")),
     ("semslam/v1/map/**",
      err(400, "bad_request", "wildcard key 'semslam/v1/map/**': ask for one concrete key (semslam/v1/map/info, "
-                             "map/places, map/places/<id>[/thumbnail|/reconstruction|/label|/note], map/links/add, "
+                             "map/places, map/places/<id>[/thumbnail|/reconstruction|/label|/note|/words], "
+                             "map/links/add, "
                              "map/links/<id>/remove, map/graph[/graphml], map/path, loop/lookup)")),
     ("semslam/v1/map/places/abc",
      err(400, "bad_request", "place_id: Input should be a valid integer, unable to parse string as an integer "
                              "(got 'abc')")),
     ("semslam/v1/map/places/1/photo",
      err(404, "not_found", "unknown key 'semslam/v1/map/places/1/photo'; the map API serves semslam/v1/{map/info, "
-                           "map/places, map/places/<id>[/thumbnail|/reconstruction|/label|/note], map/links/add, "
+                           "map/places, map/places/<id>[/thumbnail|/reconstruction|/label|/note|/words], "
+                           "map/links/add, "
                            "map/links/<id>/remove, map/graph[/graphml], map/path, loop/lookup}")),
     ("semslam/v1/map/path?source=1",
-     err(400, "bad_request", "target: Field required (accepted parameters: source, target, kinds)")),
+     err(400, "bad_request", "give exactly one of target (a place id) and target_word (accepted "
+                             "parameters: source, target, target_word, kinds)")),
     ("semslam/v1/map/path?source=1;target=9999", err(404, "not_found", "no place 9999")),
     ("semslam/v1/map/graph?kinds=teleport",
      err(400, "bad_request", "kinds: unknown edge kind(s) teleport (known: traversal, revisit, operator)")),
