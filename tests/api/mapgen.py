@@ -4,8 +4,9 @@ Frames of the simulated indoor tour (``simulator.writer.iter_frames``) go throug
 (patch signatures -> Fuzzy ART -> clusters -> descriptor -> resolver -> patch memory); every frame is stored with
 its category grid, descriptor and a JPEG thumbnail. A place starts where the location resolver says "new place" or
 where the simulated camera moves into another area (the simulator's ground truth, so that a short tour gives several
-places); consecutive places are joined by a traversal edge. One revisit edge (last place -> first place, the tour
-loops) and one operator link are added, and the patch memory is saved as long-term memory.
+places); consecutive places are joined by a traversal edge and every frame's place words are added to its place.
+One revisit edge (last place -> first place, the tour loops) and one operator link are added, and the patch
+memory is saved as long-term memory.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import cv2
 import numpy as np
 
 from semslam_core.pipeline import SemanticPipeline
+from semslam_core.place_words import as_dict, frame_words
 from storage import FrameRecord, MapStore
 
 
@@ -76,6 +78,7 @@ def build_map(store: MapStore, frames: int = 24, seed: int = 0, robot: str = "r1
                                           similarity=float(step.decision.similarity), source=f"frame{i:04d}"))
             if new:
                 w.set_reference_frame(pid, fid)
+            w.add_place_words(pid, as_dict(frame_words(img)))  # as the mapper does (semslam_core.place_words)
             for c in step.memory_changed:
                 rec = pipe.memory.best(c)
                 ok, png = cv2.imencode(".png", rec.pixels)
