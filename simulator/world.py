@@ -33,7 +33,9 @@ N_DECALS = 48  #: distinct decal images per world
 
 @dataclass(frozen=True)
 class AreaSpec:
-    """One corridor or room: its cells (inclusive rectangles) and texture families ``(name, kwargs)``."""
+    """One corridor or room: its cells (inclusive rectangles), texture families ``(name, kwargs)`` and ``truth``:
+    the place words (``semslam_core.place_words`` vocabulary) a person gives each surface, named by hand from the
+    texture's palette and pattern (base colours before lighting; a poster's random colours are not named)."""
 
     name: str
     rects: tuple[tuple[int, int, int, int], ...]  # (x0, y0, x1, y1) inclusive
@@ -41,27 +43,41 @@ class AreaSpec:
     floor: tuple[str, dict]
     ceiling: tuple[str, dict]
     wall_repeats: int = 2  # texture repeats per wall height (1: the pattern spans the full height)
+    truth: dict[str, tuple[str, ...]] = field(default_factory=dict)  # "ceiling" / "walls" / "floor" -> words
+
+    def true_words(self) -> list[str]:
+        """Every word of the area's surfaces, once, in ceiling / walls / floor order."""
+        return list(dict.fromkeys(w for region in ("ceiling", "walls", "floor") for w in self.truth.get(region, ())))
 
 
 AREAS: tuple[AreaSpec, ...] = (
     AreaSpec("corridor-west", ((1, 9, 2, 18),), ("planks", {"vertical": True}),
-             ("noise", {"base": (0.35, 0.37, 0.42), "contrast": 0.5, "scale": 1.0}), ("acoustic", {})),
+             ("noise", {"base": (0.35, 0.37, 0.42), "contrast": 0.5, "scale": 1.0}), ("acoustic", {}),
+             truth={"ceiling": ("white",), "walls": ("brown", "striped"), "floor": ("grey", "fine")}),
     AreaSpec("corridor-north", ((1, 7, 28, 8),), ("bricks", {}),
-             ("tiles", {"base": (0.2, 0.2, 0.22), "checker": (0.85, 0.85, 0.8), "n": 4}), ("panels", {})),
+             ("tiles", {"base": (0.2, 0.2, 0.22), "checker": (0.85, 0.85, 0.8), "n": 4}), ("panels", {}),
+             truth={"ceiling": ("white", "plain"), "walls": ("red", "coarse"),
+                    "floor": ("black", "white", "high contrast")}),
     AreaSpec("corridor-east", ((27, 9, 28, 18),), ("stripes", {"angle": "horizontal", "n": 3}),
-             ("planks", {"vertical": False, "base": (0.65, 0.5, 0.32)}), ("acoustic", {"base": (0.7, 0.72, 0.75)})),
+             ("planks", {"vertical": False, "base": (0.65, 0.5, 0.32)}), ("acoustic", {"base": (0.7, 0.72, 0.75)}),
+             truth={"ceiling": ("grey",), "walls": ("blue", "white", "striped", "high contrast"),
+                    "floor": ("brown", "striped")}),
     AreaSpec("corridor-south", ((1, 19, 28, 20),), ("tiles", {"n": 8}),
              ("tiles", {"base": (0.55, 0.15, 0.12), "grout": (0.2, 0.2, 0.2), "n": 2}),
-             ("stripes", {"angle": "vertical", "n": 2, "a": (0.6, 0.6, 0.6), "b": (0.9, 0.9, 0.9)})),
+             ("stripes", {"angle": "vertical", "n": 2, "a": (0.6, 0.6, 0.6), "b": (0.9, 0.9, 0.9)}),
+             truth={"ceiling": ("grey", "white", "striped"), "walls": ("white",), "floor": ("red",)}),
     AreaSpec("room-north", ((11, 1, 17, 5), (14, 6, 14, 6)), ("posters", {}),
-             ("noise", {"base": (0.25, 0.45, 0.25), "contrast": 0.25, "scale": 3.0}), ("panels", {}), wall_repeats=1),
+             ("noise", {"base": (0.25, 0.45, 0.25), "contrast": 0.25, "scale": 3.0}), ("panels", {}), wall_repeats=1,
+             truth={"ceiling": ("white", "plain"), "walls": ("white",), "floor": ("green", "low contrast")}),
     AreaSpec("room-east", ((30, 11, 35, 15), (29, 13, 29, 13)),
              ("noise", {"base": (0.6, 0.6, 0.58), "contrast": 0.6, "scale": 1.2}),
              ("stripes", {"angle": "diagonal", "n": 4, "a": (0.3, 0.3, 0.3), "b": (0.7, 0.7, 0.7)}),
-             ("tiles", {"base": (0.75, 0.78, 0.85), "n": 2})),
+             ("tiles", {"base": (0.75, 0.78, 0.85), "n": 2}),
+             truth={"ceiling": ("white",), "walls": ("grey", "fine"), "floor": ("grey", "striped")}),
     AreaSpec("corridor-dead-end", ((8, 21, 9, 30),), ("doors", {}),
              ("noise", {"base": (0.5, 0.48, 0.44), "contrast": 0.2, "scale": 6.0}), ("acoustic", {}),
-             wall_repeats=1),
+             wall_repeats=1,
+             truth={"ceiling": ("white",), "walls": ("white", "brown"), "floor": ("grey", "low contrast")}),
 )
 
 

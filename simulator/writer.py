@@ -13,7 +13,7 @@ import numpy as np
 
 from simulator.render import DEFAULT_FOV_DEG, render
 from simulator.tour import Tour, area_changes, ground_truth_revisits, make_tour, view_fractions
-from simulator.world import World, build_world
+from simulator.world import AREAS, World, build_world
 
 REVISIT_DISTANCE = 0.5  #: metres, camera positions of a true revisit
 REVISIT_HEADING_DEG = 20.0
@@ -116,7 +116,9 @@ def generate_tour(
         "fov_deg": DEFAULT_FOV_DEG,
         "noise_sigma": noise_sigma,
         "effort_per_frame_m": float(tour.effort[1] - tour.effort[0]),
-        "areas": [{"id": i, "name": n} for i, n in enumerate(world.names)],
+        # truth: the words a person gives each area's surfaces (AreaSpec.truth), for bench_words
+        "areas": [{"id": i, "name": n, "truth": {r: list(w) for r, w in AREAS[i].truth.items()},
+                   "words": AREAS[i].true_words()} for i, n in enumerate(world.names)],
         "area_changes": area_changes(tour).tolist(),
         "view_area_changes": area_changes(view_area).tolist(),
         "legs": legs,

@@ -39,17 +39,25 @@ def _check_word(word: str) -> str:
 
 
 # ---------------------------------------------------------------------------------------------- writes
-def _increment_stmt(store):
-    stmt = store._stmt_cache.get("place_word+=")
-    if stmt is None:
+def _increment_sql(w: Writer) -> tuple[str, tuple[str, ...] | None]:
+    """The increment upsert compiled for the block's dialect: (SQL, positional parameter order or None for
+    named parameters). Run through ``exec_driver_sql`` (the DBAPI's executemany: a 48-row frame costs a sixth of
+    SQLAlchemy's per-row parameter processing)."""
+    store = w._store
+    cached = store._stmt_cache.get("place_word+=")
+    if cached is None:
         if store.dialect == "postgresql":
             from sqlalchemy.dialects.postgresql import insert
         else:
             from sqlalchemy.dialects.sqlite import insert
-        ins = insert(S.PlaceWord)
-        stmt = store._stmt_cache["place_word+="] = ins.on_conflict_do_update(
-            index_elements=["place_id", "word"], set_={"total": S.PlaceWord.total + ins.excluded.total})
-    return stmt
+        t = S.PlaceWord.__table__
+        ins = insert(t).values(place_id=0, word="", total=0.0)
+        stmt = ins.on_conflict_do_update(index_elements=["place_id", "word"],
+                                         set_={"total": t.c.total + ins.excluded.total})
+        compiled = stmt.compile(dialect=w._s.get_bind().dialect)
+        cached = store._stmt_cache["place_word+="] = (
+            str(compiled), tuple(compiled.positiontup) if compiled.positional else None)
+    return cached
 
 
 def add_scores(w: Writer, place_id: int, scores: Mapping[str, float]) -> None:
@@ -67,7 +75,9 @@ def add_scores(w: Writer, place_id: int, scores: Mapping[str, float]) -> None:
     p.word_frames = S.Place.word_frames + 1  # evaluated by the database: concurrent writers both count
     p.rev = rev
     if rows:
-        w._s.execute(_increment_stmt(w._store), rows)
+        sql, order = _increment_sql(w)
+        params = [tuple(r[k] for k in order) for r in rows] if order is not None else rows
+        w._s.connection().exec_driver_sql(sql, params)
 
 
 def set_state(w: Writer, place_id: int, word: str, state: str | None) -> None:

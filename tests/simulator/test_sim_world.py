@@ -56,6 +56,14 @@ def test_files_follow_the_dataset_format(small_run):
     assert [int(p["frame"]) for p in poses] == list(range(240))
     meta = json.loads((out / "world.json").read_text())
     assert meta["frames"] == 240 and len(meta["areas"]) == len(set(int(p["area"]) for p in poses))
+    # the place-word ground truth (bench_words): every area's surfaces named in the words' vocabulary
+    from semslam_core.place_words import COLOURS, WORDS
+
+    for area in meta["areas"]:
+        assert set(area["truth"]) == {"ceiling", "walls", "floor"}, area
+        assert all(any(w in COLOURS for w in ws) for ws in area["truth"].values()), area
+        assert area["words"] == list(dict.fromkeys(w for r in ("ceiling", "walls", "floor") for w in area["truth"][r]))
+        assert all(w in WORDS for w in area["words"]), area
 
 
 def test_revisits_are_consistent_with_the_poses(small_run):
