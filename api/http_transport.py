@@ -284,6 +284,7 @@ def create_app(queries: MapQueries, settings: Any = None) -> FastAPI:
 
     @app.put(f"{PREFIX}/places/{{place_id}}/words", response_model=PlaceDetail, responses=_ERRORS,
              tags=["operator"])
+    @limits(mutation=True)
     def set_word(place_id: PlaceId, update: WordUpdate, tok: Token) -> Response:
         """Pin (always listed, matches with score 1), hide (never listed, never matches) or give back to the
         frames (``auto``) one word of a place."""

@@ -36,10 +36,11 @@ BODIES = [
     b'{"source": NaN, "target": 1}', b'{"source": 1e400, "target": 2}', b'{"source": 1' + b"0" * 5000 + b"}",
     b'{"label": "\\ud800"}', b'{"label": "a\\u0000b"}', b'{"label": "\xff\xfe"}', b"\xff\xfe\xfd", b"[]", b"null",
     b'{"label": null}', b'{"source": 1, "target": 2, "note": "n"}', b"{" * 10_000, b"\xff\xd8\xff" + b"\x00" * 100,
+    b'{"word": "red", "state": "pinned"}', b'{"word": "' + b"r" * 70_000 + b'", "state": "hidden"}',
     *BOMBS,
 ]
 NAMES = ["robot", "label", "since", "until", "limit", "offset", "newest_first", "around", "hops", "kinds", "layout",
-         "source", "target", "frame_id", "k", "zzz"]
+         "source", "target", "frame_id", "k", "word", "target_word", "zzz"]
 
 # every HTTP route: (method, path with {id} for the id chunk)
 HTTP_ROUTES = [("GET", "/api/v1/info"), ("GET", "/api/v1/places"), ("GET", "/api/v1/places/{id}"),
@@ -47,11 +48,12 @@ HTTP_ROUTES = [("GET", "/api/v1/info"), ("GET", "/api/v1/places"), ("GET", "/api
                ("GET", "/api/v1/graph"), ("GET", "/api/v1/graph.json"), ("GET", "/api/v1/graph.graphml"),
                ("GET", "/api/v1/path"), ("GET", "/api/v1/lookup"), ("POST", "/api/v1/lookup"),
                ("PUT", "/api/v1/places/{id}/label"), ("PUT", "/api/v1/places/{id}/note"), ("POST", "/api/v1/links"),
-               ("DELETE", "/api/v1/links/{id}")]
+               ("DELETE", "/api/v1/links/{id}"), ("PUT", "/api/v1/places/{id}/words")]
 # every Zenoh key, {id} for the id chunk
 ZENOH_KEYS = ["map/info", "map/places", "map/places/{id}", "map/places/{id}/thumbnail",
               "map/places/{id}/reconstruction", "map/places/{id}/label", "map/places/{id}/note", "map/links/add",
-              "map/links/{id}/remove", "map/graph", "map/graph/graphml", "map/path", "loop/lookup"]
+              "map/links/{id}/remove", "map/graph", "map/graph/graphml", "map/path", "loop/lookup",
+              "map/places/{id}/words"]
 
 values = st.one_of(st.sampled_from(EXTREMES), st.integers(-(2**70), 2**70).map(str),
                    st.floats(allow_nan=True, allow_infinity=True).map(repr), st.text(max_size=20))
