@@ -126,8 +126,9 @@ _REGION_BASE = {r: INDEX[f"{COLOURS[0]} {r}"] for r in REGIONS}  # first index o
 
 def normalise_word(text: str) -> str:
     """A vocabulary word from query input: case, spacing and the ``ALIASES`` forgiven ("Gray  Wall" -> "grey
-    walls"); ``ValueError`` naming the closest words otherwise."""
-    tokens = re.sub(r"[\s_]+", " ", str(text).strip().lower()).split(" ")
+    walls"; ``_``, ``+`` and ``%20`` count as spaces, for selectors that cannot hold one); ``ValueError`` naming
+    the closest words otherwise."""
+    tokens = re.sub(r"(?:%20|[\s_+])+", " ", str(text).strip().lower()).split(" ")
     name = " ".join(ALIASES.get(t, t) for t in tokens if t)
     name = ALIASES.get(name, name)
     if name in WORDS:

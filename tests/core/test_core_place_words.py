@@ -238,6 +238,7 @@ def test_listed_words_pins_and_hides():
 
 @pytest.mark.parametrize(("text", "word"), [
     ("Red", "red"), ("  gray   WALL ", "grey walls"), ("grey_floor", "grey floor"), ("high-contrast", "high contrast"),
+    ("grey+floor", "grey floor"), ("grey%20floor", "grey floor"),
     ("striped ceiling", "striped ceiling"), ("Bright", "bright"),
 ])
 def test_normalise_word(text, word):
