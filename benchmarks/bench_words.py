@@ -1,6 +1,7 @@
 """Place words on the simulated tour against the areas' true words (world.json), and what the words cost.
 
     .venv/bin/python benchmarks/bench_words.py [--seed 0] [--frames 600] [--size 640x480] [--min-frames 3]
+    .venv/bin/python benchmarks/bench_words.py --search-places 10000     # word-search latency only
 
 1. ``semslam simulate`` renders the tour; its world.json carries each area's true words (``AreaSpec.truth``: the
    words a person gives the area's ceiling, walls and floor, named from the textures' palettes);
@@ -19,6 +20,11 @@ Cost, measured in this process on frames of the tour: ``frame_words`` (analysis 
 against ``patch_signatures`` of the same frames (the default Tamura signature: the yardstick) and the mapper's
 whole frame (run-sequence wall time / frames); the store's extra ms per frame for ``add_place_words`` (SQLite file;
 write blocks of ``touch_place`` alone and with ``add_place_words``, alternating).
+
+``--search-places N``: instead, the latency of word searches through the query layer (``MapQueries.list_places``,
+the work behind ``GET /api/v1/places?word=``, limit 100) on a synthetic SQLite map of N places with random word
+scores (Dirichlet-distributed, so each place has a few strong words) and a label on every 50th place, against the
+plain list of the same map.
 """
 
 from __future__ import annotations
@@ -116,6 +122,34 @@ def costs(frames: list[np.ndarray], db: Path) -> dict[str, float]:
             "store_base": float(np.median(base)), "store_words": float(np.median(more)), "rows": float(rows)}
 
 
+def search_latency(n: int, db: Path) -> None:
+    from api.models import PlacesQuery
+    from semslam_core.place_words import VOCABULARY
+
+    rng = np.random.default_rng(0)
+    names = [w.name for w in VOCABULARY]
+    store = open_map_store(f"sqlite:///{db}")
+    t0 = time.perf_counter()
+    with store.write() as w:
+        for i in range(n):
+            pid = w.add_place("r1", float(i))
+            scores = np.minimum(rng.dirichlet(np.full(len(names), 0.3)) * 8, 1.0)
+            w.add_place_words(pid, {k: float(v) for k, v in zip(names, scores, strict=True) if v > 0.01})
+            if i % 50 == 0:
+                w.set_label(pid, "red room" if i % 100 == 0 else "lab")
+    print(f"synthetic map: {n} places with words in {time.perf_counter() - t0:.0f} s")
+    q = MapQueries(store)
+    for words in ([], ["red"], ["red", "striped walls"], ["grey floor", "bright", "coarse"]):
+        ms = []
+        for _ in range(30):
+            t = time.perf_counter()
+            res = q.list_places(PlacesQuery(word=words or None, limit=100))
+            ms.append((time.perf_counter() - t) * 1e3)
+        what = f"word={','.join(words)}" if words else "plain list"
+        print(f"{what:36s} {res.total:>6d} places  p50 {np.median(ms):6.1f} ms  p90 {np.percentile(ms, 90):6.1f} ms")
+    store.close()
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seed", type=int, default=0)
@@ -123,8 +157,13 @@ def main() -> int:
     ap.add_argument("--size", default="640x480")
     ap.add_argument("--min-frames", type=int, default=3, help="places with fewer frames are left out")
     ap.add_argument("--cost-frames", type=int, default=60, help="frames timed for the cost figures")
+    ap.add_argument("--search-places", type=int, default=0, help="only time word searches on a map of N places")
     args = ap.parse_args()
     cv2.setNumThreads(1)
+    if args.search_places:
+        with tempfile.TemporaryDirectory() as tmp:
+            search_latency(args.search_places, Path(tmp) / "search.db")
+        return 0
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "tour"
         run([*SEMSLAM, "simulate", "--out", str(out), "--seed", str(args.seed), "--frames", str(args.frames),

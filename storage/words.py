@@ -160,11 +160,15 @@ def search(s: OrmSession, words: list[str], *, min_score: float, place_filter=No
                 .group_by(hits.c.pid, hits.c.word).subquery("per_word"))
     matched = (select(per_word.c.pid, func.min(per_word.c.score).label("score"))
                .group_by(per_word.c.pid).having(func.count() == len(words)).subquery("matched"))
-    stmt = select(matched.c.pid, matched.c.score).join(P, P.id == matched.c.pid)
+    stmt = select(matched.c.pid, matched.c.score, func.count().over().label("n")).join(P, P.id == matched.c.pid)
     if place_filter is not None:
         stmt = place_filter(stmt)
-    total = int(s.scalar(select(func.count()).select_from(stmt.subquery())))
-    stmt = stmt.order_by(matched.c.score.desc(), matched.c.pid).offset(offset)
+    page = stmt.order_by(matched.c.score.desc(), matched.c.pid).offset(offset)
     if limit is not None:
-        stmt = stmt.limit(limit)
-    return [(int(pid), float(sc)) for pid, sc in s.execute(stmt)], total
+        page = page.limit(limit)
+    rows = s.execute(page).all()  # the total comes with the page (a window count): one aggregation, not two
+    if rows:
+        total = int(rows[0][2])
+    else:  # past the end (or nothing matches): count on its own
+        total = int(s.scalar(select(func.count()).select_from(stmt.subquery())))
+    return [(int(pid), float(sc)) for pid, sc, _n in rows], total
