@@ -306,6 +306,10 @@ def create_app(queries: MapQueries, settings: Any = None) -> FastAPI:
         return _j(queries.remove_link(link_id, tok))
 
     # ------------------------------------------------------------------ viewer
+    from .viewer_routes import ViewerQueries, add_routes  # the viewer's robots, tracks, frame pages, thumbnails
+
+    add_routes(app, ViewerQueries(queries.store), _ERRORS)
+
     @app.get("/", include_in_schema=False)
     def index() -> FileResponse:
         return FileResponse(STATIC / "index.html", media_type="text/html")

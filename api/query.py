@@ -43,7 +43,7 @@ from .errors import (
     validation_message,
 )
 from .image_header import HeaderError, dimensions, sniff
-from .layout import layout
+from .layout import layout_with_spacing
 from .limits import Admission
 from .models import (
     EDGE_KINDS,
@@ -184,7 +184,7 @@ class MapQueries:
         self.patch_owner = str(getattr(mapper, "owner", None) or _setting(settings, "patch_owner", "default"))
         self._lock = threading.Lock()
         self._refreshed = -1e9
-        self._layout_cache: tuple[Any, dict[int, tuple[float, float]]] | None = None
+        self._layout_cache: tuple[Any, tuple[dict[int, tuple[float, float]], float]] | None = None
         self._patches: tuple[int, Any, tuple[int, ...]] | None = None
         self.counts: dict[str, int] = {}
 
@@ -293,13 +293,16 @@ class MapQueries:
         q = q or GraphQuery()
         sub = self._subgraph(q)
         data = self._node_link(sub)
+        spacing = None
         if q.layout:
-            pos = self.layout(sub)
+            pos, spacing = self._layout(sub)
             for n in data["nodes"]:
                 n["x"], n["y"] = pos.get(n["id"], (0.5, 0.5))
         data["graph"] = {"api_version": "v1",
                          "filters": q.model_dump(exclude_none=True, exclude_defaults=True, exclude={"layout"}),
                          "places": sub.number_of_nodes(), "edges": sub.number_of_edges()}
+        if spacing is not None:  # no two nodes closer than this (the viewer sizes its circles by it)
+            data["graph"]["layout"] = {"min_distance": spacing}
         return NodeLinkGraph.model_validate(data)
 
     def _node_link(self, sub: nx.MultiGraph) -> dict[str, Any]:
@@ -313,16 +316,19 @@ class MapQueries:
         return self.store.graph().graphml(self._subgraph(q))
 
     def layout(self, sub: nx.MultiGraph) -> dict[int, tuple[float, float]]:
-        """Node positions in [0, 1]^2 (``api.layout``: PivotMDS, deterministic: the same map gives the same
-        picture); cached for the last graph asked."""
+        """Node positions in [0, 1]^2 (``api.layout``: PivotMDS + collision resolution, deterministic: the same
+        map gives the same picture); cached for the last graph asked."""
+        return self._layout(sub)[0]
+
+    def _layout(self, sub: nx.MultiGraph) -> tuple[dict[int, tuple[float, float]], float]:
         key = (frozenset(sub.nodes), frozenset(sub.edges(keys=True)))
         with self._lock:
             if self._layout_cache is not None and self._layout_cache[0] == key:
                 return self._layout_cache[1]
-        pos = layout(sub)
+        result = layout_with_spacing(sub)
         with self._lock:
-            self._layout_cache = (key, pos)
-        return pos
+            self._layout_cache = (key, result)
+        return result
 
     def path(self, q: PathQuery) -> PathResult:
         """Fewest-edges path (networkx BFS over the place graph) over traversal and revisit edges by default, to

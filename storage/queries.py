@@ -160,12 +160,14 @@ class MapReads:
         return self._read(q)
 
     def frames_of_place(self, place_id: int, *, limit: int | None = None, newest_first: bool = True,
-                        vectors: bool = False, thumbnail: bool = False) -> list[FrameRecord]:
+                        vectors: bool = False, thumbnail: bool = False, offset: int = 0) -> list[FrameRecord]:
         def q(s: OrmSession) -> list[FrameRecord]:
             stmt = select(S.Frame).where(S.Frame.place_id == place_id)
             if thumbnail:
                 stmt = stmt.options(undefer(S.Frame.thumbnail))
             stmt = stmt.order_by(S.Frame.id.desc() if newest_first else S.Frame.id)
+            if offset:
+                stmt = stmt.offset(offset)
             if limit is not None:
                 stmt = stmt.limit(limit)
             frames = list(s.scalars(stmt))
@@ -236,6 +238,41 @@ class MapReads:
 
     def list_robots(self) -> list[RobotState]:
         return self._read(lambda s: [as_robot_state(r) for r in s.scalars(select(S.Robot).order_by(S.Robot.id))])
+
+    def robot_place_counts(self) -> dict[str, int]:
+        """Robot id -> the number of places it has been in."""
+        return self._read(lambda s: {r: int(n) for r, n in s.execute(
+            select(S.PlaceRobot.robot_id, func.count()).group_by(S.PlaceRobot.robot_id))})
+
+    def count_frames(self, *, place_id: int | None = None, robot: str | None = None) -> int:
+        def q(s: OrmSession) -> int:
+            stmt = select(func.count()).select_from(S.Frame)
+            if place_id is not None:
+                stmt = stmt.where(S.Frame.place_id == place_id)
+            if robot is not None:
+                stmt = stmt.where(S.Frame.robot_id == robot)
+            return int(s.scalar(stmt))
+        return self._read(q)
+
+    def robot_track(self, robot_id: str, *, since: float | None = None, until: float | None = None
+                    ) -> list[tuple[int, float, float, int]]:
+        """A robot's places in the order it visited them: (place id, first stamp, last stamp, frames) per run of
+        its stored frames (by stamp) in one place; ``since`` / ``until`` bound the stamps."""
+        def q(s: OrmSession) -> list[tuple[int, float, float, int]]:
+            stmt = select(S.Frame.place_id, S.Frame.stamp).where(S.Frame.robot_id == robot_id)
+            if since is not None:
+                stmt = stmt.where(S.Frame.stamp >= since)
+            if until is not None:
+                stmt = stmt.where(S.Frame.stamp <= until)
+            out: list[list] = []
+            for pid, stamp in s.execute(stmt.order_by(S.Frame.stamp, S.Frame.id)):
+                if out and out[-1][0] == pid:
+                    out[-1][2] = stamp
+                    out[-1][3] += 1
+                else:
+                    out.append([pid, stamp, stamp, 1])
+            return [(int(a), float(b), float(c), int(d)) for a, b, c, d in out]
+        return self._read(q)
 
     def list_sessions(self, robot_id: str | None = None) -> list[SessionRecord]:
         def q(s: OrmSession):

@@ -1,59 +1,48 @@
-// semslam map viewer: plain JS + SVG, no dependencies (works offline).
-// Draws /api/v1/graph?layout=true (positions computed server-side with networkx), shows a place's details from
-// /api/v1/places/<id>, and edits label / note with the bearer token typed in the header.
+// semslam map viewer: plain JS modules + SVG, no dependencies (works offline).
+// Draws /api/v1/graph?layout=true (positions computed server-side, api/layout.py: no two places closer than
+// graph.layout.min_distance), a robot selector (/api/v1/robots), a robot's track on demand
+// (/api/v1/robots/<id>/track), a time range, search by label / note, and the place panel (panel.js).
 "use strict";
 
-const API = "/api/v1";
-const SVGNS = "http://www.w3.org/2000/svg";
-const VIEW = 1000; // layout [0, 1] is drawn in a VIEW x VIEW box
-const $ = (id) => document.getElementById(id);
-
-const state = { graph: null, nodes: new Map(), selected: null, view: { x: 0, y: 0, w: VIEW, h: VIEW } };
-
-function token() { return $("token").value.trim(); }
-
-async function api(path, options = {}) {
-  const res = await fetch(API + path, options);
-  const type = res.headers.get("content-type") || "";
-  const body = type.includes("json") ? await res.json() : await res.text();
-  if (!res.ok) {
-    const msg = body && body.message ? body.message : `${res.status} ${res.statusText}`;
-    const err = new Error(msg);
-    err.status = res.status;
-    throw err;
-  }
-  return body;
-}
-
-function showMessage(text) {
-  const m = $("message");
-  m.textContent = text;
-  m.hidden = !text;
-}
-
-function fmtTime(t) {
-  if (t === null || t === undefined) return "–";
-  return new Date(t * 1000).toISOString().replace("T", " ").replace(/\.\d+Z$/, " UTC");
-}
-
-function el(name, attrs = {}, parent = null) {
-  const e = document.createElementNS(SVGNS, name);
-  for (const [k, v] of Object.entries(attrs)) e.setAttribute(k, v);
-  if (parent) parent.appendChild(e);
-  return e;
-}
+import { $, API, api, robotColour, showMessage, state } from "./common.js";
+import { applyFilters, centreOn, drawTrack, fitView, render, renderLegend, setupPanZoom } from "./draw.js";
+import { hideTooltip, moveTooltip, saveEdits, select, showTooltip, updateEditable } from "./panel.js";
 
 // maps larger than this are drawn from their most recently seen places (the downloads hold everything)
 const MAX_DRAWN = 3000;
+const SLIDER_STEPS = 1000;
+
+const handlers = { select, hover: showTooltip, move: moveTooltip, leave: hideTooltip };
+
+function robot() { return $("robot").value; }
+
+async function loadRobots() {
+  const list = await api("/robots");
+  state.robots = list.robots.map((r) => r.id).sort();
+  const sel = $("robot");
+  const wanted = sel.value || new URLSearchParams(location.search).get("robot") || "";
+  sel.replaceChildren();
+  const all = document.createElement("option");
+  all.value = "";
+  all.textContent = `all robots (${state.robots.length})`;
+  sel.appendChild(all);
+  for (const r of list.robots.slice().sort((a, b) => (a.id < b.id ? -1 : 1))) {
+    const o = document.createElement("option");
+    o.value = r.id;
+    o.textContent = `${r.id} · ${r.places} place(s)`;
+    o.style.color = robotColour(r.id);
+    sel.appendChild(o);
+  }
+  sel.value = state.robots.includes(wanted) ? wanted : "";
+}
 
 async function load() {
   showMessage("");
-  const robot = $("robot").value.trim();
-  const params = new URLSearchParams();
-  if (robot) params.set("robot", robot);
   try {
-    const info = await api("/info");
-    state.info = info;
+    state.info = await api("/info");
+    await loadRobots();
+    const params = new URLSearchParams();
+    if (robot()) params.set("robot", robot());
     let note = "";
     const listed = await api(`/places?limit=1&${params}`);
     if (listed.total > MAX_DRAWN) {
@@ -62,12 +51,18 @@ async function load() {
       note = ` (the ${MAX_DRAWN} most recently seen of ${listed.total})`;
     }
     const q = params.toString();
-    $("dl-graphml").href = `${API}/graph.graphml${robot ? "?robot=" + encodeURIComponent(robot) : ""}`;
-    $("dl-json").href = `${API}/graph.json${robot ? "?robot=" + encodeURIComponent(robot) : ""}`;
+    const filter = robot() ? "?robot=" + encodeURIComponent(robot()) : "";
+    $("dl-graphml").href = `${API}/graph.graphml${filter}`;
+    $("dl-json").href = `${API}/graph.json${filter}`;
     const graph = await api(`/graph?layout=true${q ? "&" + q : ""}`);
-    $("stats").textContent = `${graph.nodes.length} places${note} · ${graph.edges.length} edges · ` +
-      `${info.frames} frames` + (info.mutations_enabled ? "" : " · read-only (no api token configured)");
-    render(graph);
+    state.note = note;
+    render(graph, handlers);
+    setupTimeRange(graph);
+    state.track = null;
+    $("track").checked = false;
+    $("track").disabled = !robot();
+    updateStats();
+    fitView();
     const wanted = new URLSearchParams(location.search).get("place");
     if (state.selected !== null && state.nodes.has(state.selected)) select(state.selected);
     else if (wanted && state.nodes.has(Number(wanted))) select(Number(wanted));
@@ -77,232 +72,103 @@ async function load() {
   }
 }
 
-function render(graph) {
-  state.graph = graph;
-  state.nodes.clear();
-  const edgesG = $("edges"), nodesG = $("nodes");
-  edgesG.replaceChildren();
-  nodesG.replaceChildren();
-  const n = graph.nodes.length;
-  const base = Math.max(1.2, Math.min(14, 120 / Math.sqrt(Math.max(n, 1))));
-  state.radius = base;
-  $("graph").classList.toggle("dense", base < 5); // small nodes: no white ring hiding the edges
-  const pos = new Map();
-  for (const node of graph.nodes) {
-    pos.set(node.id, [(node.x ?? 0.5) * VIEW, (node.y ?? 0.5) * VIEW]);
-  }
-  for (const e of graph.edges) {
-    const a = pos.get(e.source), b = pos.get(e.target);
-    if (!a || !b) continue;
-    const line = el("line", { x1: a[0], y1: a[1], x2: b[0], y2: b[1], class: `edge ${e.kind}` }, edgesG);
-    line.dataset.source = e.source;
-    line.dataset.target = e.target;
-    const t = el("title", {}, line);
-    t.textContent = `${e.kind} ${e.source}–${e.target}` + (e.score !== null && e.score !== undefined ?
-      ` (score ${Number(e.score).toFixed(2)})` : "");
-  }
-  for (const node of graph.nodes) {
-    const [x, y] = pos.get(node.id);
-    const g = el("g", { class: "node" + (node.label ? " labelled" : ""), transform: `translate(${x},${y})` }, nodesG);
-    g.dataset.id = node.id;
-    const r = base * (1 + 0.25 * Math.log2(Math.max(1, node.visit_count || 1)));
-    el("circle", { r: r.toFixed(2) }, g);
-    const text = el("text", { x: (r + 3).toFixed(1), y: (base * 0.55).toFixed(1) }, g);
-    text.style.fontSize = `${(base * 1.6).toFixed(1)}px`;
-    text.textContent = node.label || (n <= 300 ? String(node.id) : "");
-    g.addEventListener("click", (ev) => { ev.stopPropagation(); select(node.id); });
-    g.addEventListener("mouseenter", (ev) => showTooltip(node, ev));
-    g.addEventListener("mousemove", (ev) => moveTooltip(ev));
-    g.addEventListener("mouseleave", hideTooltip);
-    state.nodes.set(node.id, { node, g });
-  }
-  state.home = fitView(pos, base);
-  setView(state.home);
+function updateStats() {
+  const g = state.graph;
+  const shown = state.visible ? state.visible.size : g.nodes.length;
+  const part = shown < g.nodes.length ? `${shown} of ${g.nodes.length}` : `${g.nodes.length}`;
+  $("stats").textContent = `${part} places${state.note || ""} · ${g.edges.length} edges · ${state.info.frames} frames` +
+    (state.info.mutations_enabled ? "" : " · read-only (no api token configured)");
 }
 
-// the initial view: the nodes' bounding box with a margin, at the canvas' aspect ratio
-function fitView(pos, base) {
-  if (!pos.size) return { x: 0, y: 0, w: VIEW, h: VIEW };
-  let x0 = Infinity, y0 = Infinity, x1 = -Infinity, y1 = -Infinity;
-  for (const [x, y] of pos.values()) {
-    x0 = Math.min(x0, x); y0 = Math.min(y0, y); x1 = Math.max(x1, x); y1 = Math.max(y1, y);
+// ---------------------------------------------------------------- time range (places seen between t0 and t1)
+function setupTimeRange(graph) {
+  let lo = Infinity, hi = -Infinity;
+  for (const n of graph.nodes) {
+    if (n.first_seen !== null && n.first_seen !== undefined) lo = Math.min(lo, n.first_seen);
+    if (n.last_seen !== null && n.last_seen !== undefined) hi = Math.max(hi, n.last_seen);
   }
-  const pad = 6 * base + 20;
-  let w = Math.max(x1 - x0, 50) + 2 * pad, h = Math.max(y1 - y0, 50) + 2 * pad;
-  const box = $("graph").getBoundingClientRect();
-  const aspect = box.width > 0 && box.height > 0 ? box.width / box.height : 1;
-  const cx = (x0 + x1) / 2, cy = (y0 + y1) / 2;
-  if (w / h < aspect) w = h * aspect; else h = w / aspect;
-  return { x: cx - w / 2, y: cy - h / 2, w, h };
+  const ok = Number.isFinite(lo) && Number.isFinite(hi) && hi > lo;
+  state.bounds = ok ? [lo, hi] : null;
+  for (const id of ["t0", "t1"]) $(id).disabled = !ok;
+  $("t0").value = "0";
+  $("t1").value = String(SLIDER_STEPS);
+  state.range = null;
+  showRange();
 }
 
-// ---------------------------------------------------------------- tooltip (thumbnail on hover)
-function showTooltip(node, ev) {
-  const tip = $("tooltip");
-  $("tooltip-img").src = `${API}/places/${node.id}/thumbnail.png`;
-  $("tooltip-text").textContent = `place ${node.id}` + (node.label ? ` · ${node.label}` : "") +
-    ` · ${node.visit_count || 1} visit(s)`;
-  tip.hidden = false;
-  moveTooltip(ev);
-}
-function moveTooltip(ev) {
-  const box = $("canvas").getBoundingClientRect();
-  const tip = $("tooltip");
-  let x = ev.clientX - box.left + 14, y = ev.clientY - box.top + 14;
-  if (x + 180 > box.width) x -= 200;
-  if (y + 160 > box.height) y -= 180;
-  tip.style.left = `${x}px`;
-  tip.style.top = `${y}px`;
-}
-function hideTooltip() { $("tooltip").hidden = true; }
-
-// ---------------------------------------------------------------- details panel
-async function select(id) {
-  state.selected = id;
-  for (const { g } of state.nodes.values()) g.classList.remove("selected", "neighbour");
-  const entry = state.nodes.get(id);
-  if (entry) entry.g.classList.add("selected");
-  let p;
-  try {
-    p = await api(`/places/${id}`);
-  } catch (e) {
-    showMessage(`place ${id}: ${e.message}`);
-    return;
-  }
-  if (state.selected !== id) return; // a newer click won
-  for (const nb of p.neighbours) {
-    const ne = state.nodes.get(nb.place_id);
-    if (ne) ne.g.classList.add("neighbour");
-  }
-  $("hint").hidden = true;
-  $("place").hidden = false;
-  $("detail-title").textContent = `Place ${p.id}` + (p.label ? ` — ${p.label}` : "");
-  $("detail-thumb").closest("figure").hidden = !p.has_thumbnail;
-  if (p.has_thumbnail) $("detail-thumb").src = `${API}/places/${p.id}/thumbnail.png`;
-  $("detail-recon").src = `${API}/places/${p.id}/reconstruction.png`;
-  const rows = [
-    ["label", p.label || "–"], ["note", p.note || "–"], ["visits", p.visits], ["frames", p.frames],
-    ["first seen", fmtTime(p.first_seen)], ["last seen", fmtTime(p.last_seen)],
-    ["robots", p.robots.join(", ") || "–"], ["reference frame", p.reference_frame_id ?? "–"],
-  ];
-  const table = $("detail-table");
-  table.replaceChildren();
-  for (const [k, v] of rows) {
-    const tr = table.insertRow();
-    tr.insertCell().textContent = k;
-    tr.insertCell().textContent = String(v);
-    tr.dataset.field = k;
-  }
-  const ul = $("detail-neighbours");
-  ul.replaceChildren();
-  for (const nb of p.neighbours) {
-    const li = document.createElement("li");
-    const a = document.createElement("a");
-    a.textContent = `place ${nb.place_id}`;
-    a.addEventListener("click", () => select(nb.place_id));
-    li.appendChild(a);
-    li.appendChild(document.createTextNode(` · ${nb.kind}` +
-      (nb.score !== null && nb.score !== undefined ? ` (${Number(nb.score).toFixed(2)})` : "") +
-      (nb.note ? ` · ${nb.note}` : "")));
-    ul.appendChild(li);
-  }
-  if (!p.neighbours.length) ul.innerHTML = "<li>none</li>";
-  $("edit-label").value = p.label || "";
-  $("edit-note").value = p.note || "";
-  $("edit-status").textContent = "";
-  updateEditable();
+function sliderTime(id) {
+  const [lo, hi] = state.bounds;
+  return lo + (hi - lo) * Number($(id).value) / SLIDER_STEPS;
 }
 
-function updateEditable() {
-  const enabled = token() !== "" && (!state.info || state.info.mutations_enabled);
-  for (const id of ["edit-label", "edit-note", "edit-save"]) $(id).disabled = !enabled;
-  const status = $("edit-status");
-  if (!enabled && !status.classList.contains("error")) {
-    status.textContent = state.info && !state.info.mutations_enabled ?
-      "editing is off: the server has no api token configured" : "enter the token above to edit";
-  } else if (enabled && status.textContent.startsWith("enter the token")) {
-    status.textContent = "";
-  }
+function onRange(ev) {
+  if (!state.bounds) return;
+  let a = Number($("t0").value), b = Number($("t1").value);
+  if (a > b) { if (ev.target.id === "t0") b = a; else a = b; $("t0").value = String(a); $("t1").value = String(b); }
+  state.range = a === 0 && b === SLIDER_STEPS ? null : [sliderTime("t0"), sliderTime("t1")];
+  showRange();
+  applyFilters();
+  updateStats();
 }
 
-async function saveEdits(ev) {
-  ev.preventDefault();
-  const id = state.selected;
-  if (id === null) return;
-  const status = $("edit-status");
-  status.classList.remove("error");
-  status.textContent = "saving…";
-  const headers = { "Content-Type": "application/json", "Authorization": `Bearer ${token()}` };
-  try {
-    await api(`/places/${id}/label`, { method: "PUT", headers,
-      body: JSON.stringify({ label: $("edit-label").value }) });
-    await api(`/places/${id}/note`, { method: "PUT", headers,
-      body: JSON.stringify({ note: $("edit-note").value }) });
-    status.textContent = "saved";
-    const entry = state.nodes.get(id);
-    if (entry) {
-      const label = $("edit-label").value.trim();
-      entry.node.label = label || null;
-      entry.g.classList.toggle("labelled", !!label);
-      entry.g.querySelector("text").textContent = label || (state.nodes.size <= 300 ? String(id) : "");
+function showRange() {
+  const fmt = (t) => new Date(t * 1000).toISOString().slice(0, 19).replace("T", " ");
+  $("range-text").textContent = state.bounds ?
+    `${fmt(state.range ? state.range[0] : state.bounds[0])} – ${fmt(state.range ? state.range[1] : state.bounds[1])} UTC` :
+    "no time range";
+}
+
+// ---------------------------------------------------------------- search by label / note / id
+function onSearch() {
+  state.query = $("search").value;
+  const { matches } = applyFilters();
+  $("search-count").textContent = state.query.trim() ? `${matches} match${matches === 1 ? "" : "es"}` : "";
+  renderLegend();
+}
+
+function onSearchKey(ev) {
+  if (ev.key !== "Enter") return;
+  const first = [...state.nodes.values()].find((e) => e.g.classList.contains("match"));
+  if (first) { select(first.node.id); centreOn(first.node.id); }
+}
+
+// ---------------------------------------------------------------- a robot's track
+async function onTrack() {
+  if (!$("track").checked || !robot()) {
+    state.track = null;
+  } else {
+    try {
+      state.track = await api(`/robots/${encodeURIComponent(robot())}/track`);
+    } catch (e) {
+      showMessage(`track of ${robot()}: ${e.message}`);
+      state.track = null;
     }
-    await select(id);
-    status.textContent = "saved";
-  } catch (e) {
-    status.classList.add("error");
-    status.textContent = e.message;
   }
-}
-
-// ---------------------------------------------------------------- pan / zoom (viewBox)
-function setView(v) {
-  state.view = v;
-  $("graph").setAttribute("viewBox", `${v.x} ${v.y} ${v.w} ${v.h}`);
-}
-
-function svgPoint(ev) {
-  const svg = $("graph");
-  const pt = svg.createSVGPoint();
-  pt.x = ev.clientX; pt.y = ev.clientY;
-  return pt.matrixTransform(svg.getScreenCTM().inverse());
-}
-
-function setupPanZoom() {
-  const svg = $("graph");
-  svg.addEventListener("wheel", (ev) => {
-    ev.preventDefault();
-    const p = svgPoint(ev);
-    const f = ev.deltaY > 0 ? 1.15 : 1 / 1.15;
-    const v = state.view;
-    setView({ x: p.x - (p.x - v.x) * f, y: p.y - (p.y - v.y) * f, w: v.w * f, h: v.h * f });
-  }, { passive: false });
-  let drag = null;
-  svg.addEventListener("mousedown", (ev) => {
-    if (ev.target.closest(".node")) return;
-    drag = { p: svgPoint(ev), v: { ...state.view } };
-    svg.classList.add("dragging");
-  });
-  window.addEventListener("mousemove", (ev) => {
-    if (!drag) return;
-    const p = svgPoint(ev);
-    const v = state.view;
-    setView({ x: v.x - (p.x - drag.p.x), y: v.y - (p.y - drag.p.y), w: v.w, h: v.h });
-  });
-  window.addEventListener("mouseup", () => { drag = null; svg.classList.remove("dragging"); });
-  svg.addEventListener("dblclick", () => setView(state.home || { x: 0, y: 0, w: VIEW, h: VIEW }));
+  drawTrack();
+  renderLegend();
 }
 
 function init() {
   const saved = sessionStorage.getItem("semslam-token");
   if (saved) $("token").value = saved;
   $("token").addEventListener("input", () => {
-    sessionStorage.setItem("semslam-token", token());
+    sessionStorage.setItem("semslam-token", $("token").value.trim());
     $("edit-status").classList.remove("error");
     updateEditable();
   });
   $("reload").addEventListener("click", load);
   $("robot").addEventListener("change", load);
-  $("edit").addEventListener("submit", saveEdits);
+  $("track").addEventListener("change", onTrack);
+  $("t0").addEventListener("input", onRange);
+  $("t1").addEventListener("input", onRange);
+  $("search").addEventListener("input", onSearch);
+  $("search").addEventListener("keydown", onSearchKey);
+  $("edit").addEventListener("submit", (ev) => saveEdits(ev, (entry) => {
+    entry.g.classList.toggle("labelled", !!entry.node.label);
+    const t = entry.g.querySelector("text");
+    if (t) t.textContent = entry.node.label || String(entry.node.id);
+    renderLegend();
+  }));
   for (const id of ["detail-thumb", "detail-recon"]) {  // a place without an image: hide its figure
     $(id).addEventListener("error", (ev) => { ev.target.closest("figure").hidden = true; });
     $(id).addEventListener("load", (ev) => { ev.target.closest("figure").hidden = false; });

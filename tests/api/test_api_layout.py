@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.stats import spearmanr
 
-from api.layout import MARGIN, layout
+from api.layout import MARGIN, layout, layout_with_spacing, resolve_collisions
 
 
 def _tour(n: int, loops: int, seed: int = 0) -> nx.MultiGraph:
@@ -64,3 +64,38 @@ def test_degenerate_graphs():
     two = nx.MultiGraph([(1, 2), (1, 2)])
     p = layout(two)
     assert p[1] != p[2]
+
+
+def _min_gap(pos: dict) -> float:
+    from scipy.spatial import cKDTree
+
+    xy = np.array(list(pos.values()))
+    return float(cKDTree(xy).query(xy, k=2)[0][:, 1].min())
+
+
+@pytest.mark.parametrize("graph", [
+    nx.star_graph(200),  # MDS puts every leaf on one spot
+    nx.MultiGraph([(1, 2), (2, 3), (3, 4), (4, 5), (5, 6), (6, 7), (7, 8), (8, 3), (6, 4), (2, 9), (9, 10)]),
+    _tour(1500, 40),
+    nx.disjoint_union_all([nx.path_graph(30), nx.star_graph(40), nx.complete_graph(12), nx.empty_graph(5)]),
+], ids=["star", "demo-like", "tour-1500", "components"])
+def test_no_two_places_closer_than_the_spacing(graph):
+    """Collision resolution after MDS: every pair of nodes at least the returned spacing apart, inside the unit
+    square, the spacing large enough to draw a node (>= 0.15 of the mean spacing of a grid of all nodes)."""
+    pos, spacing = layout_with_spacing(graph)
+    assert _min_gap(pos) >= spacing > 0.15 * (1 - 2 * MARGIN) / np.sqrt(graph.number_of_nodes())
+    xy = np.array(list(pos.values()))
+    assert xy.min() >= MARGIN - 1e-9 and xy.max() <= 1 - MARGIN + 1e-9
+
+
+def test_resolve_collisions_oracle():
+    """Against a brute-force pairwise check: stacked and crowded points end at least d apart, within their box,
+    and points that were already apart do not move."""
+    rng = np.random.default_rng(1)
+    xy = np.vstack([np.full((50, 2), 0.5), rng.uniform(0.4, 0.6, (150, 2)), [[0.05, 0.05], [0.95, 0.95]]])
+    lo, hi = np.zeros_like(xy), np.ones_like(xy)
+    out = resolve_collisions(xy, 0.03, lo, hi)
+    d = np.hypot(*(out[:, None] - out[None]).transpose(2, 0, 1))
+    assert d[np.triu_indices(len(out), 1)].min() >= 0.03 * 0.999
+    assert out.min() >= 0 and out.max() <= 1
+    np.testing.assert_allclose(out[-2:], xy[-2:])
