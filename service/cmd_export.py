@@ -1,10 +1,11 @@
-"""`semslam export`: the place graph of a map database as GraphML or node-link JSON."""
+"""`semslam export`: the place graph of a map database as GraphML or node-link JSON, or the whole map (frames,
+places, edges, events) as an MCAP recording for Foxglove (``--mcap FILE``, api/foxglove_mcap.py)."""
 
 from __future__ import annotations
 
 import argparse
 
-HELP = "export the place graph of a map database as GraphML or node-link JSON"
+HELP = "export the place graph of a map as GraphML / node-link JSON, or the map as an MCAP file for Foxglove"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -19,6 +20,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--until", type=float, default=None, help="only places seen at or before this stamp")
     parser.add_argument("--kinds", default=None,
                         help="comma-separated edge kinds to keep (traversal,revisit,operator; default all)")
+    parser.add_argument("--mcap", metavar="FILE", default=None,
+                        help="write the map (frames, places, edges, events) as an MCAP file Foxglove opens instead")
+    parser.add_argument("--force", action="store_true", help="with --mcap: overwrite an existing file")
+
+
+def _export_mcap(store, args: argparse.Namespace, kinds) -> int:
+    import os
+    import sys
+
+    from api.foxglove_mcap import write_mcap
+    from storage import PlaceGraph
+
+    try:
+        if os.path.exists(args.mcap) and not args.force:
+            print(f"semslam export: {args.mcap} exists (--force overwrites it)", file=sys.stderr)
+            return 2
+        graph = PlaceGraph(store)
+        sub = graph.subgraph(robot=args.robot, since=args.since, until=args.until, kinds=kinds)
+        counts = write_mcap(store, args.mcap, sub, overwrite=args.force)
+    finally:
+        store.close()
+    print(f"wrote {sub.number_of_nodes()} places, {sub.number_of_edges()} edges, {counts['images']} frame images, "
+          f"{counts['events']} events and {counts['scenes']} scene updates (MCAP) to {args.mcap}", file=sys.stderr)
+    return 0
 
 
 def run(args: argparse.Namespace) -> int:
@@ -48,6 +73,8 @@ def run(args: argparse.Namespace) -> int:
     except StorageError as exc:
         print(f"semslam export: {exc}", file=sys.stderr)
         return 2
+    if args.mcap is not None:
+        return _export_mcap(store, args, kinds)
     try:
         graph = PlaceGraph(store)
         sub = graph.subgraph(robot=args.robot, since=args.since, until=args.until, kinds=kinds)

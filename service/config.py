@@ -383,6 +383,19 @@ class ApiSettings(_Section):
     refusal_log_interval_s: float = Field(5.0, gt=0.0, description="at most one busy log line per interval")
 
 
+class FoxgloveSettings(_Section):
+    """A live view in Foxglove: a foxglove-sdk WebSocket server in the daemon (docs/operators.md), off by default."""
+
+    enabled: bool = Field(False, description="start the Foxglove WebSocket server with the daemon")
+    host: str = Field("127.0.0.1", description="address to bind (loopback by default)")
+    port: int = Field(8765, ge=0, le=65535, description="WebSocket port (0: any free port)")
+    scene_interval_s: float = Field(2.0, gt=0, le=3600, description="publish the place graph scene and the counts "
+                                    "at most this often (only when the map changed or a client subscribed)")
+    scale_m: float = Field(50.0, gt=0, description="the scene's extent in metres (the viewer's layout is scaled to it)")
+    message_backlog: int = Field(256, ge=1, le=100000, description="messages queued per client before the oldest "
+                                 "are dropped (a slow client never holds up the daemon)")
+
+
 class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="SEMSLAM_", env_nested_delimiter="__", extra="forbid")
 
@@ -394,6 +407,7 @@ class Settings(BaseSettings):
     api: ApiSettings = Field(default_factory=ApiSettings)
     ingest: IngestSettings = Field(default_factory=IngestSettings)
     daemon: DaemonSettings = Field(default_factory=DaemonSettings)
+    foxglove: FoxgloveSettings = Field(default_factory=FoxgloveSettings)
 
     @classmethod
     def settings_customise_sources(

@@ -104,6 +104,7 @@ class Daemon:
         self._zenoh_api = None
         self._http = None
         self.http_url: str | None = None
+        self.foxglove = None  # api.foxglove_transport.FoxgloveServer when [foxglove] enabled
 
     # --- lifecycle -----------------------------------------------------------------------------------------------
     def start(self) -> Daemon:
@@ -128,6 +129,7 @@ class Daemon:
         self._start_stats()
         self._token = self.session.liveliness().declare_token(alive_key(self.daemon_id))
         self._start_api()
+        self._start_foxglove()
         self.queues = FrameQueues(self.processor, s.ingest, self.stats, on_outcome=self._publish_event,
                                   on_reject=self._publish_rejected)
         self.queues.start()
@@ -193,7 +195,21 @@ class Daemon:
             except ImportError as exc:
                 log.warning("HTTP API not available (%s)", exc)
 
+    def _start_foxglove(self) -> None:
+        if not self.settings.foxglove.enabled:
+            return
+        try:
+            from api.foxglove_transport import FoxgloveServer
+
+            self.foxglove = FoxgloveServer(self.store, self.settings.foxglove, name=self.daemon_id).start()
+        except Exception as exc:  # e.g. the port is taken: the daemon maps on without the live view
+            log.error("Foxglove server not started (%s:%d): %s", self.settings.foxglove.host,
+                      self.settings.foxglove.port, exc)
+
     def _publish_event(self, frame, outcome, processing_ms: float, total_ms: float) -> None:
+        if self.foxglove is not None:
+            self.foxglove.on_frame(frame.robot_id, frame.stamp, frame.kind, frame.data,
+                                   event_of(outcome, self.daemon_id, processing_ms, total_ms), order=frame.order)
         if not self.settings.daemon.events_every_frame and not (
             getattr(outcome, "new_place", False) or getattr(outcome, "revisit", None) is not None
         ):
@@ -245,6 +261,8 @@ class Daemon:
             self.receiver.stop()
         if self._http is not None:
             self._http.stop()
+        if self.foxglove is not None:
+            self.foxglove.stop()
         if self._zenoh_api is not None:
             self._zenoh_api.close()
         if self.queues is not None and not self.queues.stop(self.settings.daemon.shutdown_timeout_s):

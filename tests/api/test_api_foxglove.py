@@ -1,0 +1,260 @@
+"""Foxglove: `semslam export --mcap` read back with the mcap reader and its protobuf decoder (readers we did not
+write), and the live foxglove-sdk WebSocket server read by a plain WebSocket client speaking the Foxglove protocol
+(subscribe, binary message data, protobuf schema from the advertisement)."""
+
+from __future__ import annotations
+
+import base64
+import json
+import struct
+import time
+
+import cv2
+import numpy as np
+import pytest
+
+from api.foxglove_transport import FoxgloveServer
+from service import cli
+from storage import open_map_store
+
+
+def _mcap_messages(path):
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    factory = DecoderFactory()
+    decoders: dict[int, object] = {}
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        out = []
+        for schema, channel, message in reader.iter_messages(log_time_order=True):
+            if channel.message_encoding == "json":
+                decoded = json.loads(message.data)
+            else:
+                if schema.id not in decoders:
+                    decoders[schema.id] = factory.decoder_for(channel.message_encoding, schema)
+                decoded = decoders[schema.id](message.data)
+            out.append((channel.topic, schema.name if schema else None, message.log_time, decoded))
+        summary = reader.get_summary()
+    return out, summary
+
+
+def test_export_mcap(map_template, tmp_path, gen, capsys):
+    src, _ = map_template
+    out = tmp_path / "map.mcap"
+    assert cli.main(["export", f"sqlite:///{src}", "--mcap", str(out)]) == 0
+    assert "places" in capsys.readouterr().err
+    msgs, summary = _mcap_messages(out)
+    assert summary.statistics.message_count == len(msgs)
+    topics = {t: s for t, s, _, _ in msgs}
+    assert set(topics) == {"/semslam/r1/image", "/semslam/r1/events", "/semslam/map/scene", "/semslam/map/counts"}
+    assert topics["/semslam/r1/image"] == "foxglove.CompressedImage"
+    assert topics["/semslam/map/scene"] == "foxglove.SceneUpdate"
+    images = [d for t, _, _, d in msgs if t == "/semslam/r1/image"]
+    events = [d for t, _, _, d in msgs if t == "/semslam/r1/events"]
+    assert len(images) == len(events) == len(gen.frames)
+    first = cv2.imdecode(np.frombuffer(images[0].data, np.uint8), cv2.IMREAD_COLOR)
+    assert images[0].format == "jpeg" and first.shape == (120, 160, 3)
+    assert [e["frame_id"] for e in events] == gen.frames  # in time order
+    assert [e["place_id"] for e in events] == gen.frame_places
+    assert sum(e["type"] == "new_place" for e in events) == len(gen.places)
+    times = [lt for _, _, lt, _ in msgs]
+    assert times == sorted(times) and times[0] == int(1_700_000_000.0 * 1e9)
+    scenes = [d for t, _, _, d in msgs if t == "/semslam/map/scene"]
+    assert len(scenes) == len(gen.places)  # one scene per new place
+    last = {e.id: e for e in scenes[-1].entities}
+    assert {f"place/{p}" for p in gen.places} <= set(last)
+    n_edges = sum(len(e.lines[0].points) // 2 for k, e in last.items() if k.startswith("edges/"))
+    assert n_edges == sum(len(v) for v in gen.edges.values())
+    centres = np.array([[last[f"place/{p}"].spheres[0].pose.position.x, last[f"place/{p}"].spheres[0].pose.position.y]
+                        for p in gen.places])
+    diameter = last[f"place/{gen.places[0]}"].spheres[0].size.x
+    gaps = np.hypot(*(centres[:, None] - centres[None]).transpose(2, 0, 1))[np.triu_indices(len(centres), 1)]
+    assert gaps.min() > diameter * 0.9  # no two places drawn on top of each other
+    counts = [d for t, _, _, d in msgs if t == "/semslam/map/counts"]
+    assert counts[-1] == {"places": len(gen.places), "frames": len(gen.frames),
+                          "edges": sum(len(v) for v in gen.edges.values()), "robots": 1}
+    # a missing map is refused and nothing is created; an existing MCAP file is not overwritten
+    assert cli.main(["export", f"sqlite:///{tmp_path / 'none.db'}", "--mcap", str(tmp_path / "x.mcap")]) == 2
+    assert not (tmp_path / "none.db").exists() and not (tmp_path / "x.mcap").exists()
+    assert cli.main(["export", f"sqlite:///{src}", "--mcap", str(out)]) == 2
+    assert "exists" in capsys.readouterr().err
+
+
+class _FoxgloveClient:
+    """The Foxglove WebSocket protocol from the client side (spec: foxglove/ws-protocol), on `websockets`."""
+
+    def __init__(self, url: str) -> None:
+        from websockets.sync.client import connect
+
+        self._conn = connect(url, subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"], open_timeout=10)
+        self.ws = self._conn.__enter__()
+        self.channels: dict[str, dict] = {}
+        self.subs: dict[int, dict] = {}
+
+    def pump(self, until, timeout: float = 20.0):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            try:
+                raw = self.ws.recv(timeout=0.5)
+            except TimeoutError:
+                raw = None
+            if raw is None:
+                got = None
+            elif isinstance(raw, str):
+                msg = json.loads(raw)
+                if msg.get("op") == "advertise":
+                    for ch in msg["channels"]:
+                        self.channels[ch["topic"]] = ch
+                got = None
+            else:
+                assert raw[0] == 1, f"opcode {raw[0]}"
+                sub_id, log_time = struct.unpack_from("<IQ", raw, 1)
+                got = (self.subs[sub_id], log_time, raw[13:])
+            result = until(got)
+            if result:
+                return result
+        raise AssertionError("the Foxglove server did not send what was expected")
+
+    def close(self) -> None:
+        self._conn.__exit__(None, None, None)
+
+    def subscribe(self, topic: str) -> int:
+        sub_id = len(self.subs) + 1
+        self.subs[sub_id] = self.channels[topic]
+        self.ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": sub_id,
+                                                                        "channelId": self.channels[topic]["id"]}]}))
+        return sub_id
+
+    @staticmethod
+    def decode(channel: dict, payload: bytes):
+        if channel["encoding"] == "json":
+            return json.loads(payload)
+        from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+        fds = descriptor_pb2.FileDescriptorSet.FromString(base64.b64decode(channel["schema"]))
+        pool = descriptor_pool.DescriptorPool()
+        for fd in fds.file:
+            pool.Add(fd)
+        cls = message_factory.GetMessageClass(pool.FindMessageTypeByName(channel["schemaName"]))
+        return cls.FromString(payload)
+
+
+@pytest.fixture
+def live(map_template, tmp_path):
+    import shutil
+
+    shutil.copy(map_template[0], tmp_path / "map.db")
+    store = open_map_store(f"sqlite:///{tmp_path / 'map.db'}", create=False)
+
+    class S:
+        host, port, scene_interval_s, scale_m, message_backlog = "127.0.0.1", 0, 0.2, 50.0, 64
+
+    srv = FoxgloveServer(store, S()).start()
+    yield srv, store
+    srv.stop()
+    store.close()
+
+
+def test_live_server_streams_frames_events_scene_and_counts(live, gen):
+    srv, store = live
+    assert srv.url.startswith("ws://127.0.0.1:") and srv.port > 0
+    jpeg = cv2.imencode(".jpg", gen.images[0])[1].tobytes()
+    srv.on_frame("r1", 1_700_000_100.0, "jpeg", jpeg, None)  # announces the robot's channels; nobody watches yet
+    client = _FoxgloveClient(srv.url)
+    try:
+        client.pump(lambda _: {"/semslam/map/scene", "/semslam/map/counts", "/semslam/r1/image",
+                               "/semslam/r1/events"} <= set(client.channels))
+        for topic in ("/semslam/map/scene", "/semslam/map/counts", "/semslam/r1/image", "/semslam/r1/events"):
+            client.subscribe(topic)
+        assert client.channels["/semslam/r1/image"]["schemaName"] == "foxglove.CompressedImage"
+        seen: dict[str, object] = {}
+        sent: list[int] = []
+
+        def collect(got):
+            if got is not None:
+                ch, log_time, payload = got
+                seen[ch["topic"]] = (log_time, client.decode(ch, payload))
+            if "/semslam/map/scene" in seen and "/semslam/map/counts" in seen and len(sent) < 20 and not (
+                    "/semslam/r1/image" in seen and "/semslam/r1/events" in seen):
+                # the map arrived (a subscription asks for a re-send): now a frame and its event, live (again
+                # while the image and event subscriptions may still be on their way)
+                sent.append(1)
+                srv.on_frame("r1", 1_700_000_100.0, "jpeg", jpeg, {"type": "revisit", "robot_id": "r1", "seq": 7})
+                srv.on_frame("r1", 1_700_000_101.0, "pixels", gen.images[1], {"type": "frame", "robot_id": "r1",
+                                                                              "seq": 8})
+            return {"/semslam/r1/image", "/semslam/r1/events"} <= set(seen) and \
+                seen["/semslam/r1/events"][1]["seq"] == 8 and seen
+
+        client.pump(collect, timeout=30)
+        with store.write() as w:  # a change of the map is published within scene_interval_s
+            w.set_label(gen.places[2], "loading dock")
+
+        def relabelled(got):
+            if got is None or got[0]["topic"] != "/semslam/map/scene":
+                return None
+            scene = client.decode(got[0], got[2])
+            place = {e.id: e for e in scene.entities}.get(f"place/{gen.places[2]}")
+            return place is not None and place.texts[0].text == "loading dock"
+
+        client.pump(relabelled, timeout=30)
+    finally:
+        client.close()
+    scene = seen["/semslam/map/scene"][1]
+    assert {f"place/{p}" for p in gen.places} <= {e.id for e in scene.entities}
+    assert seen["/semslam/map/counts"][1]["places"] == len(gen.places)
+    log_time, image = seen["/semslam/r1/image"]
+    assert image.format == "jpeg" and log_time == int(1_700_000_101.0 * 1e9)  # the raw frame, JPEG-encoded
+    decoded = cv2.imdecode(np.frombuffer(image.data, np.uint8), cv2.IMREAD_COLOR)
+    assert decoded.shape == gen.images[1].shape
+    assert seen["/semslam/r1/events"][1] == {"type": "frame", "robot_id": "r1", "seq": 8}
+
+
+def test_daemon_with_foxglove_enabled_streams_its_frames(map_template, tmp_path, gen):
+    """`[foxglove] enabled`: the daemon's own server shows a robot's frames as they are processed (Zenoh in,
+    Foxglove WebSocket out), and stops with the daemon."""
+    import shutil
+
+    import zenoh
+
+    from service import frame_decoding as fd
+    from service.config import load_settings
+    from service.daemon import Daemon
+    from service.zenoh_session import client_settings, frames_key, open_session
+    from tests.conftest import free_port
+    from tests.service._fakes import FakeProcessor
+
+    shutil.copy(map_template[0], tmp_path / "map.db")
+    store = open_map_store(f"sqlite:///{tmp_path / 'map.db'}", create=False)
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    settings = load_settings(zenoh={"listen": [ep]}, http={"enabled": False}, daemon={"stats_log_interval_s": 0},
+                             foxglove={"enabled": True, "port": 0, "scene_interval_s": 0.2})
+    d = Daemon(settings, processor=FakeProcessor(), store=store).start()
+    jpeg = cv2.imencode(".jpg", gen.images[5])[1].tobytes()
+    try:
+        assert d.foxglove is not None and d.foxglove.port > 0
+        with open_session(client_settings(ep)) as robot:
+            pub = robot.declare_publisher(frames_key("r7"), encoding=zenoh.Encoding.IMAGE_JPEG,
+                                          congestion_control=zenoh.CongestionControl.BLOCK)
+            client = _FoxgloveClient(d.foxglove.url)
+            sent = [0]
+            try:
+                def frame_arrives(got):
+                    if "/semslam/r7/image" in client.channels and not any(
+                            c["topic"] == "/semslam/r7/image" for c in client.subs.values()):
+                        client.subscribe("/semslam/r7/image")
+                    if got is None and sent[0] < 400:  # frames until the robot's channel exists and is watched
+                        pub.put(jpeg, attachment=fd.pack_attachment(sent[0], 1_700_000_000.0 + sent[0]))
+                        sent[0] += 1
+                    return got is not None and got[0]["topic"] == "/semslam/r7/image" and got
+                ch, _t, payload = client.pump(frame_arrives, timeout=120)
+            finally:
+                client.close()
+        image = client.decode(ch, payload)
+        assert image.format == "jpeg" and bytes(image.data) == jpeg  # the robot's JPEG as it came in
+        assert d.foxglove.published["images"] >= 1
+    finally:
+        d.request_stop()
+        d.run()
+        store.close()
+    assert d.foxglove._server is None  # stopped with the daemon
