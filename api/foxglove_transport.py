@@ -56,6 +56,7 @@ class FoxgloveServer:
         self._stop = threading.Event()
         self._lock = threading.Lock()
         self._robot_channels: dict[str, tuple[Any, Any]] = {}
+        self._failed: set[str] = set()
         self._server = None
         self._thread: threading.Thread | None = None
         self._seen_rev: int | None = None
@@ -123,8 +124,10 @@ class FoxgloveServer:
             if event is not None and event_ch.has_sinks():
                 event_ch.log(event, log_time=log_time)
                 self.published["events"] += 1
-        except Exception as exc:  # the live view must never disturb the mapping
-            log.debug("foxglove: frame of %s not published: %r", robot_id, exc)
+        except Exception as exc:  # the live view must never disturb the mapping: logged once per robot
+            (log.debug if robot_id in self._failed else log.warning)(
+                "foxglove: frame of %s not published: %r", robot_id, exc)
+            self._failed.add(robot_id)
 
     @staticmethod
     def _encode(kind: str, data: Any, order: str) -> tuple[bytes | None, str]:

@@ -91,6 +91,7 @@ class _FoxgloveClient:
         self.ws = self._conn.__enter__()
         self.channels: dict[str, dict] = {}
         self.subs: dict[int, dict] = {}
+        self.status: list[dict] = []
 
     def pump(self, until, timeout: float = 20.0):
         deadline = time.monotonic() + timeout
@@ -106,6 +107,11 @@ class _FoxgloveClient:
                 if msg.get("op") == "advertise":
                     for ch in msg["channels"]:
                         self.channels[ch["topic"]] = ch
+                elif msg.get("op") == "unadvertise":
+                    gone = set(msg["channelIds"])
+                    self.channels = {k: v for k, v in self.channels.items() if v["id"] not in gone}
+                elif msg.get("op") == "status":
+                    self.status.append(msg)
                 got = None
             else:
                 assert raw[0] == 1, f"opcode {raw[0]}"
@@ -114,7 +120,8 @@ class _FoxgloveClient:
             result = until(got)
             if result:
                 return result
-        raise AssertionError("the Foxglove server did not send what was expected")
+        raise AssertionError(f"the Foxglove server did not send what was expected; channels {self.channels}, "
+                             f"subscriptions {self.subs}, status {self.status}")
 
     def close(self) -> None:
         self._conn.__exit__(None, None, None)
@@ -240,9 +247,9 @@ def test_daemon_with_foxglove_enabled_streams_its_frames(map_template, tmp_path,
             sent = [0]
             try:
                 def frame_arrives(got):
-                    if "/semslam/r7/image" in client.channels and not any(
-                            c["topic"] == "/semslam/r7/image" for c in client.subs.values()):
-                        client.subscribe("/semslam/r7/image")
+                    ch = client.channels.get("/semslam/r7/image")
+                    if ch is not None and not any(c["id"] == ch["id"] for c in client.subs.values()):
+                        client.subscribe("/semslam/r7/image")  # (again if the server advertised it anew)
                     if got is None and sent[0] < 400:  # frames until the robot's channel exists and is watched
                         pub.put(jpeg, attachment=fd.pack_attachment(sent[0], 1_700_000_000.0 + sent[0]))
                         sent[0] += 1
