@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import base64
 import json
+import re
 import struct
 import time
 
@@ -112,6 +113,9 @@ class _FoxgloveClient:
                     self.channels = {k: v for k, v in self.channels.items() if v["id"] not in gone}
                 elif msg.get("op") == "status":
                     self.status.append(msg)
+                    m = re.search(r"Unknown channel ID: (\d+)", msg.get("message", ""))
+                    if m:  # the SDK can advertise a new channel a moment before it accepts subscriptions to it
+                        self.subs = {k: v for k, v in self.subs.items() if v["id"] != int(m.group(1))}
                 got = None
             else:
                 assert raw[0] == 1, f"opcode {raw[0]}"
@@ -127,7 +131,8 @@ class _FoxgloveClient:
         self._conn.__exit__(None, None, None)
 
     def subscribe(self, topic: str) -> int:
-        sub_id = len(self.subs) + 1
+        self._next_sub = getattr(self, "_next_sub", 0) + 1
+        sub_id = self._next_sub
         self.subs[sub_id] = self.channels[topic]
         self.ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": sub_id,
                                                                         "channelId": self.channels[topic]["id"]}]}))
