@@ -159,8 +159,12 @@ def test_graph_node_link(client, gen):
     kinds = sorted(d["kind"] for _, _, d in g.edges(data=True))
     assert kinds == sorted(["traversal"] * len(gen.edges["traversal"]) + ["revisit", "operator"])
     assert all(0.0 <= n["x"] <= 1.0 and 0.0 <= n["y"] <= 1.0 for n in data["nodes"])
+    spacing = data["graph"].pop("layout")["min_distance"]
     assert data["graph"] == {"api_version": "v1", "filters": {}, "places": len(gen.places),
                              "edges": g.number_of_edges()}
+    xy = [(n["x"], n["y"]) for n in data["nodes"]]  # no two places closer than the layout's spacing
+    assert spacing > 0 and min(((a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2) ** 0.5
+                               for i, a in enumerate(xy) for b in xy[i + 1:]) >= spacing
     # the same map gives the same layout
     assert client.get("/api/v1/graph", params={"layout": "true"}).json()["nodes"] == data["nodes"]
     # no layout asked: no x / y
@@ -415,9 +419,14 @@ def test_viewer_and_docs_are_served(client):
     assert r.status_code == 200 and r.headers["content-type"].startswith("text/html")
     # offline: nothing is loaded from another host (the only URL is the SVG namespace name)
     assert "/static/viewer.js" in r.text and not re.search(r"""(src|href)=["']?(https?:)?//""", r.text)
-    js = client.get("/static/viewer.js")
-    assert js.status_code == 200 and "https://" not in js.text
-    assert re.findall(r"https?://[^\s\"']+", js.text) == ["http://www.w3.org/2000/svg"]
+    urls = []
+    for module in ("viewer.js", "common.js", "draw.js", "panel.js"):  # the viewer's ES modules
+        js = client.get(f"/static/{module}")
+        assert js.status_code == 200 and "https://" not in js.text
+        assert not re.search(r"""import[^;]*from\s*["'](?!\./)""", js.text)  # only local modules
+        urls += re.findall(r"https?://[^\s\"']+", js.text)
+    assert urls == ["http://www.w3.org/2000/svg"]
+    assert client.get("/api/v1/robots").status_code == 200
     assert client.get("/static/viewer.css").status_code == 200
     docs = client.get("/docs")
     assert docs.status_code == 200 and "/openapi.json" in docs.text
@@ -425,7 +434,8 @@ def test_viewer_and_docs_are_served(client):
     spec = client.get("/openapi.json").json()
     paths = set(spec["paths"])
     assert {"/api/v1/places", "/api/v1/places/{place_id}", "/api/v1/graph", "/api/v1/path", "/api/v1/lookup",
-            "/api/v1/links", "/api/v1/graph.graphml"} <= paths
+            "/api/v1/links", "/api/v1/graph.graphml", "/api/v1/robots", "/api/v1/robots/{robot_id}/track",
+            "/api/v1/places/{place_id}/frames", "/api/v1/frames/{frame_id}/thumbnail"} <= paths
 
 
 def test_http_server_binds_loopback(ro_queries):
