@@ -167,8 +167,6 @@ def search(s: OrmSession, words: list[str], *, min_score: float, place_filter=No
     if limit is not None:
         page = page.limit(limit)
     rows = s.execute(page).all()  # the total comes with the page (a window count): one aggregation, not two
-    if rows:
-        total = int(rows[0][2])
-    else:  # past the end (or nothing matches): count on its own
-        total = int(s.scalar(select(func.count()).select_from(stmt.subquery())))
+    # past the end (or nothing matches): count on its own
+    total = int(rows[0][2]) if rows else int(s.scalar(select(func.count()).select_from(stmt.subquery())))
     return [(int(pid), float(sc)) for pid, sc, _n in rows], total
