@@ -128,6 +128,15 @@ class Neighbour(_Out):
     note: str | None = None
 
 
+class Pose(_Out):
+    """The robot's pose when a frame was taken (its odometry / map frame), as the robot sent it."""
+
+    x: float = Field(description="m")
+    y: float = Field(description="m")
+    z: float = Field(description="m")
+    yaw: float = Field(description="rad")
+
+
 class FrameRef(_Out):
     id: int
     robot_id: str
@@ -136,10 +145,12 @@ class FrameRef(_Out):
     kind: str
     similarity: float | None = None
     source: str | None = None
+    pose: Pose | None = None
 
 
 class PlaceDetail(PlaceSummary):
     api_version: str = API_VERSION
+    pose: Pose | None = Field(None, description="the pose of the place's reference frame, when the robot sent one")
     neighbours: list[Neighbour]
     frames: int = Field(description="stored frames of the place")
     recent_frames: list[FrameRef] = Field(description="newest stored frames, at most 10")

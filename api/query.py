@@ -66,6 +66,7 @@ from .models import (
     PlaceList,
     PlacesQuery,
     PlaceSummary,
+    Pose,
     WordUpdate,
 )
 from .place_words import summary_words, word_scores, word_target
@@ -146,6 +147,10 @@ def _kinds(text: str | None, default: tuple[str, ...] | None) -> tuple[str, ...]
     if bad:
         raise BadRequest(f"kinds: unknown edge kind(s) {', '.join(bad)} (known: {', '.join(EDGE_KINDS)})")
     return kinds
+
+
+def _pose(pose) -> Pose | None:
+    return None if pose is None else Pose(x=pose[0], y=pose[1], z=pose[2], yaw=pose[3])
 
 
 def _summary(p, words=None) -> dict[str, Any]:
@@ -261,9 +266,11 @@ class MapQueries:
             key=lambda n: (n.place_id, n.edge_id))
         frames = self.store.frames_of_place(p.id, newest_first=True)
         recent = [FrameRef(id=f.id, robot_id=f.robot_id, seq=f.seq, stamp=f.stamp, kind=f.kind,
-                           similarity=f.similarity, source=f.source) for f in frames[:10]]
+                           similarity=f.similarity, source=f.source, pose=_pose(f.pose)) for f in frames[:10]]
+        ref = next((f for f in frames if f.id == p.reference_frame_id), None)
         words = self.store.place_words(p.id)
-        return PlaceDetail(**_summary(p, words), neighbours=neighbours, frames=len(frames), recent_frames=recent,
+        return PlaceDetail(**_summary(p, words), pose=_pose(ref.pose if ref is not None else None),
+                           neighbours=neighbours, frames=len(frames), recent_frames=recent,
                            has_thumbnail=self._thumbnail_frame(p) is not None, word_frames=words.frames,
                            word_scores=word_scores(words))
 

@@ -262,10 +262,14 @@ class Ros2TopicSettings(_Section):
     robot_id: str | None = Field(None, description="robot id for this topic; default: the {robot} part, else the "
                                  "bridge namespace (its last part), else the topic's first name part")
     key: str | None = Field(None, description="explicit Zenoh key expression (overrides the one built from the above)")
+    odom_topic: str | None = Field(None, description="nav_msgs/Odometry topic of the same robot(s) (same transport "
+                                   "and domain; with {robot} when the topic has it): each frame gets the nearest pose")
 
-    @field_validator("topic")
+    @field_validator("topic", "odom_topic")
     @classmethod
-    def _topic(cls, value: str) -> str:
+    def _topic(cls, value: str | None) -> str | None:
+        if value is None:
+            return value
         parts = value.strip("/").split("/")
         if not value.strip("/") or any(c in value.replace(ROBOT_PLACEHOLDER, "") for c in "*$#? {}") or "" in parts:
             raise ValueError(f"not a ROS 2 topic name: {value!r}")
@@ -281,6 +285,13 @@ class Ros2TopicSettings(_Section):
         if value is not None and not ROBOT_ID_PATTERN.fullmatch(value):
             raise ValueError(f"robot_id {value!r} must match {ROBOT_ID_PATTERN.pattern}")
         return value
+
+    @model_validator(mode="after")
+    def _odometry(self) -> Ros2TopicSettings:
+        if self.odom_topic is not None and (ROBOT_PLACEHOLDER in self.topic) != (ROBOT_PLACEHOLDER in self.odom_topic):
+            raise ValueError(f"odom_topic {self.odom_topic!r} needs a {ROBOT_PLACEHOLDER} part exactly when topic "
+                             f"{self.topic!r} has one")
+        return self
 
 
 class IngestSettings(_Section):

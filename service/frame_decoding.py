@@ -96,6 +96,7 @@ REJECT_REASONS = (
 #: Accepted with a fallback (the ``warnings`` statistics).
 WARNING_REASONS = (
     "bad_rmw_attachment",  # an rmw_zenoh attachment that did not parse: per-robot sequence numbers instead
+    "bad_odometry",  # an odometry message (ingest.ros2 odom_topic) that did not parse: no pose from it
 )
 
 

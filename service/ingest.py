@@ -34,7 +34,9 @@ from typing import Any, Protocol
 import numpy as np
 
 from service import frame_decoding as fd
+from service import ros2_cdr
 from service.config import ROBOT_ID_PATTERN, ROBOT_PLACEHOLDER, IngestSettings, Ros2TopicSettings
+from service.odometry import PoseTracks, odometry_key
 from service.stats import RobotStats, Stats
 from service.zenoh_session import FRAMES_ANY_ROBOT, robot_of_frames_key
 
@@ -312,7 +314,7 @@ class Subscription:
     """One key expression to follow and how to read what arrives on it."""
 
     key: str
-    kind: str  # "native" or "ros2"
+    kind: str  # "native", "ros2" or "odom"
     message: str = "image"  # ros2: "image" / "compressed"
     robot_id: str | None = None  # ros2: fixed robot id; None: from the key
     robot_chunk: int = 1  # ros2 without robot_id: index of the key chunk naming the robot
@@ -358,7 +360,12 @@ def ros2_subscription(t: Ros2TopicSettings) -> Subscription:
 
 def subscriptions(settings: IngestSettings) -> list[Subscription]:
     subs = [Subscription(FRAMES_ANY_ROBOT, "native")] if settings.native_frames else []
-    subs += [ros2_subscription(t) for t in settings.ros2]
+    for t in settings.ros2:
+        image = ros2_subscription(t)
+        subs.append(image)
+        if t.odom_topic:  # poses for the frames: not frames, not counted as received
+            key, chunk = odometry_key(t)
+            subs.append(Subscription(key, "odom", "odometry", image.robot_id, chunk, t))
     return subs
 
 
@@ -394,6 +401,7 @@ class Receiver:
         self.stats = stats
         self.limits = fd.Limits(settings.max_payload_bytes, settings.max_image_pixels)
         self.subs = subscriptions(settings)
+        self.poses = PoseTracks(settings.max_robots)
         self._declared: list[Any] = []
         self._buf: deque[_Received] = deque()
         self._cond = threading.Condition()
@@ -420,6 +428,9 @@ class Receiver:
     def on_sample(self, sample, spec: Subscription) -> None:
         """Count ``sample`` as received for its robot and buffer it (or count it as dropped)."""
         rid = spec.robot_of(str(sample.key_expr))
+        if spec.kind == "odom":
+            self._on_odometry(sample, rid)
+            return
         bucket = self.stats.bucket_of(rid)
         self.stats.on_received(bucket)
         with self._cond:
@@ -433,6 +444,18 @@ class Receiver:
                 return
         self.stats.on_dropped(bucket, why)
         self.stats.on_sequence(bucket, None)
+
+    def _on_odometry(self, sample, rid: str | None) -> None:
+        """A robot's odometry (a Zenoh thread): parse the pose (a few dozen bytes) and keep it; bad ones are
+        counted under ``warnings``."""
+        if rid is None:
+            return
+        try:
+            stamp, pose = ros2_cdr.parse_odometry_pose(sample.payload.to_bytes())
+        except ros2_cdr.CdrError:
+            self.stats.on_warning("bad_odometry")
+            return
+        self.poses.add(rid, stamp, pose)
 
     def _loop(self) -> None:
         next_expiry = time.monotonic() + 1.0
@@ -487,6 +510,8 @@ class Receiver:
             self.stats.on_sequence(slot, frame.seq)
         if frame.stamp is None:
             frame.stamp = _zenoh_stamp(sample) or item.wall
+        if frame.pose is None:
+            frame.pose = self.poses.nearest(rid, frame.stamp)
         if frame.warning is not None:
             self.stats.on_warning(frame.warning)
         frame.source = f"{key}#{frame.seq}"

@@ -335,9 +335,11 @@ class Mapper:
                                 {"art": (t1 - t0) * 1e3, "descriptor": (t2 - t1) * 1e3})
 
     def process_frame(self, robot_id: str, image: np.ndarray, seq: int, stamp: float,
-                      source: str | None = None) -> FrameOutcome:
+                      source: str | None = None, pose: tuple[float, float, float, float] | None = None
+                      ) -> FrameOutcome:
         """One frame of ``robot_id`` through description, resolver, revisit detection and storage (a robot in
-        localization mode, ``daemon.mode`` / ``daemon.localize_robots``: ``localize`` instead)."""
+        localization mode, ``daemon.mode`` / ``daemon.localize_robots``: ``localize`` instead). ``pose`` (x, y, z,
+        yaw of the robot when the frame was taken) is stored with the frame when it is kept."""
         from storage import FrameRecord
 
         if self.localizes(robot_id):
@@ -400,7 +402,7 @@ class Mapper:
                                       category_grid=desc.category_grid, descriptor=desc.descriptor.to_dict(),
                                       vectors=self._vectors_bytes(robot_id, seq, vectors),
                                       thumbnail=prep.thumbnail, similarity=float(decision.similarity),
-                                      source=source)
+                                      source=source, pose=pose)
                     frame_id = w.add_frame(rec)
                     if new_place:
                         w.set_reference_frame(place_id, frame_id)

@@ -28,6 +28,7 @@ __all__ = [
     "parse_image",
     "parse_compressed_image",
     "parse_rmw_attachment",
+    "parse_odometry_pose",
     "image_array",
     "PIXEL_FORMATS",
 ]
@@ -85,7 +86,7 @@ class RmwAttachment:
 
 
 class _Reader:
-    __slots__ = ("buf", "pos", "order")
+    __slots__ = ("buf", "pos", "order", "order_xcdr1")
 
     def __init__(self, buf) -> None:
         mv = memoryview(buf).cast("B")
@@ -98,6 +99,7 @@ class _Reader:
         self.buf = mv[4:]
         self.pos = 0
         self.order = order
+        self.order_xcdr1 = rep in (0x0000, 0x0001)
 
     def _need(self, n: int) -> None:
         if self.pos + n > len(self.buf):
@@ -115,6 +117,14 @@ class _Reader:
         self._need(4)
         (v,) = struct.unpack_from(self.order + "i", self.buf, self.pos)
         self.pos += 4
+        return v
+
+    def f64(self) -> float:
+        align = 7 if self.order_xcdr1 else 3  # XCDR2 aligns 8-byte values to 4
+        self.pos = (self.pos + align) & ~align
+        self._need(8)
+        (v,) = struct.unpack_from(self.order + "d", self.buf, self.pos)
+        self.pos += 8
         return v
 
     def u8(self) -> int:
@@ -176,6 +186,22 @@ def parse_compressed_image(buf) -> RosCompressedImage:
     fmt = r.string()
     data = r.octets()
     return RosCompressedImage(stamp, frame_id, fmt, data)
+
+
+def parse_odometry_pose(buf) -> tuple[float, tuple[float, float, float, float]]:
+    """``nav_msgs/msg/Odometry`` CDR -> (header stamp, (x, y, z, yaw)) of ``pose.pose`` (the rest is not read).
+
+    Layout: Header, string child_frame_id, PoseWithCovariance(Pose(Point x y z, Quaternion x y z w), ...)."""
+    r = _Reader(buf)
+    stamp, _frame_id = r.header()
+    r.string()  # child_frame_id
+    x, y, z = r.f64(), r.f64(), r.f64()
+    qx, qy, qz, qw = r.f64(), r.f64(), r.f64(), r.f64()
+    values = (x, y, z, qx, qy, qz, qw)
+    if not all(np.isfinite(values)):
+        raise CdrError(f"odometry pose {values} is not finite")
+    yaw = float(np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz)))
+    return stamp, (x, y, z, yaw)
 
 
 def image_array(msg: RosImage) -> np.ndarray:

@@ -43,7 +43,8 @@ ADMIN_SPACE = "@ros2_lv"
 RELIABLE, BEST_EFFORT = 1, 2
 TRANSIENT_LOCAL, VOLATILE = 1, 2
 KEEP_LAST, KEEP_ALL = 1, 2
-MESSAGE_TYPES = {"image": "sensor_msgs/msg/Image", "compressed": "sensor_msgs/msg/CompressedImage"}
+MESSAGE_TYPES = {"image": "sensor_msgs/msg/Image", "compressed": "sensor_msgs/msg/CompressedImage",
+                 "odometry": "nav_msgs/msg/Odometry"}
 MAX_FLEET_TOPICS = 1024  # subscription tokens declared for discovered fleet topics, at most
 
 
@@ -140,6 +141,8 @@ class Ros2Graph:
         for t in self.topics:
             if ROBOT_PLACEHOLDER not in t.topic:
                 self._subscribe_topic(t.domain_id, t.topic, t.message)
+                if t.odom_topic:
+                    self._subscribe_topic(t.domain_id, t.odom_topic, "odometry")
         if self._fleets:
             self._thread = threading.Thread(target=self._loop, name="semslam-ros2-graph", daemon=True)
             self._thread.start()

@@ -27,7 +27,8 @@ def as_frame(f: S.Frame, vectors: dict[str, bytes], thumbnail: bool) -> FrameRec
     return FrameRecord(robot_id=f.robot_id, seq=f.seq, stamp=f.stamp, place_id=f.place_id, session_id=f.session_id,
                        kind=f.kind, category_grid=grid, descriptor=f.descriptor, vectors=vectors,
                        thumbnail=(None if f.thumbnail is None else bytes(f.thumbnail)) if thumbnail else None,
-                       thumbnail_type=f.thumbnail_type, similarity=f.similarity, source=f.source, id=f.id)
+                       thumbnail_type=f.thumbnail_type, similarity=f.similarity, source=f.source, id=f.id,
+                       pose=None if f.pose_x is None else (f.pose_x, f.pose_y, f.pose_z, f.pose_yaw))
 
 
 def as_patch(r: S.PatchMemoryRow) -> PatchEntry:

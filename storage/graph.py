@@ -64,7 +64,8 @@ class PlaceGraph:
         if places:
             g.add_nodes_from((r[0], {"first_seen": r[1], "last_seen": r[2], "visit_count": r[3],
                                      "reference_frame_id": r[4], "label": r[5], "note": r[6], "created_by": r[7],
-                                     "robots": r[9]}) for r in places)
+                                     "robots": r[9], "pose_x": r[10], "pose_y": r[11], "pose_z": r[12],
+                                     "pose_yaw": r[13]}) for r in places)
         g.add_edges_from((r[1], r[2], r[0], {"id": r[0], "src": r[1], "dst": r[2], "kind": r[3], "score": r[4],
                                              "robot_id": r[5], "created_at": r[6], "updated_at": r[7],
                                              "count": r[8], "note": r[9]})

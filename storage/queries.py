@@ -313,9 +313,11 @@ class MapReads:
                     "rev": int(s.scalar(select(S.ChangeCounter.value)))}
         return self._read(q)
 
-    #: column order of the rows ``change_rows`` returns (the place row ends with its robots tuple)
+    #: column order of the rows ``change_rows`` returns (the place row: these, its robots tuple, then the pose of
+    #: its reference frame, ``PLACE_POSE_COLUMNS``, None when it has none)
     PLACE_COLUMNS = ("id", "first_seen", "last_seen", "visit_count", "reference_frame_id", "label", "note",
                      "created_by", "rev", "robots")
+    PLACE_POSE_COLUMNS = ("pose_x", "pose_y", "pose_z", "pose_yaw")
     EDGE_COLUMNS = ("id", "src", "dst", "kind", "score", "robot_id", "created_at", "updated_at", "count", "note",
                     "removed", "rev")
 
@@ -325,9 +327,11 @@ class MapReads:
         def q(orm: OrmSession):
             conn = orm.connection()
             top = upto if upto is not None else int(conn.scalar(select(S.ChangeCounter.value)))
-            P, E, PR = S.Place, S.Edge, S.PlaceRobot
+            P, E, PR, F = S.Place, S.Edge, S.PlaceRobot, S.Frame
             rows = raw_rows(conn, select(P.id, P.first_seen, P.last_seen, P.visit_count, P.reference_frame_id,
-                                          P.label, P.note, P.created_by, P.rev)
+                                          P.label, P.note, P.created_by, P.rev,
+                                          F.pose_x, F.pose_y, F.pose_z, F.pose_yaw)
+                             .outerjoin(F, F.id == P.reference_frame_id)
                              .where(P.rev > rev, P.rev <= top).order_by(P.id))
             if rev <= 0:  # full load: all of place_robot in one go
                 robots: dict[int, list[str]] = {}
@@ -336,7 +340,7 @@ class MapReads:
                 robots_t = {k: tuple(sorted(v)) if len(v) > 1 else tuple(v) for k, v in robots.items()}
             else:
                 robots_t = robots_of(orm, [r[0] for r in rows])
-            places = [(*r, robots_t.get(r[0], ())) for r in rows]
+            places = [(*r[:9], robots_t.get(r[0], ()), *r[9:]) for r in rows]
             edges = [(*r[:10], bool(r[10]), r[11]) for r in raw_rows(conn, select(
                 E.id, E.src, E.dst, E.kind, E.score, E.robot_id, E.created_at, E.updated_at, E.count, E.note,
                 E.removed, E.rev).where(E.rev > rev, E.rev <= top).order_by(E.id))]
@@ -350,7 +354,8 @@ class MapReads:
         up to it are committed, so calling again with the returned high-water mark misses nothing.
         Returns (places, edges, upto)."""
         places, edges, top = self.change_rows(rev, upto)
-        return ([PlaceRecord(**dict(zip(self.PLACE_COLUMNS, r, strict=True))) for r in places],
+        n = len(self.PLACE_COLUMNS)
+        return ([PlaceRecord(**dict(zip(self.PLACE_COLUMNS, r[:n], strict=True))) for r in places],
                 [EdgeRecord(**dict(zip(self.EDGE_COLUMNS, r[:10], strict=True)), removed=bool(r[10]), rev=r[11])
                  for r in edges], top)
 

@@ -35,7 +35,8 @@ class FrameRecord:
     ``category_grid``: (rows, cols) int array of Fuzzy ART categories (thesis 4.1.4); stored as int32.
     ``descriptor``: ``SemanticDescriptor.to_dict()`` (JSON). ``vectors``: retrieval vectors by channel name,
     opaque bytes (the revisit layer defines them). ``kind``: ``place`` (started a place), ``revisit`` (matched
-    as a revisit) or ``sampled`` (kept by the sampling of the other frames).
+    as a revisit) or ``sampled`` (kept by the sampling of the other frames). ``pose``: the robot's (x, y, z, yaw)
+    when the frame was taken (m, rad; odometry / map frame), None when the robot sent none.
     """
 
     robot_id: str
@@ -51,6 +52,7 @@ class FrameRecord:
     thumbnail_type: str | None = None
     similarity: float | None = None
     source: str | None = None
+    pose: tuple[float, float, float, float] | None = None
     id: int | None = None
 
 

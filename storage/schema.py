@@ -160,6 +160,11 @@ class Frame(Base):
     similarity: Mapped[float | None] = mapped_column(Float, nullable=True)
     thumbnail: Mapped[bytes | None] = mapped_column(LargeBinary, nullable=True, deferred=True)
     thumbnail_type: Mapped[str | None] = mapped_column(String(32), nullable=True)
+    # the robot's pose when the frame was taken (odometry / map frame; all four or none), revision 0003
+    pose_x: Mapped[float | None] = mapped_column(Float, nullable=True)
+    pose_y: Mapped[float | None] = mapped_column(Float, nullable=True)
+    pose_z: Mapped[float | None] = mapped_column(Float, nullable=True)
+    pose_yaw: Mapped[float | None] = mapped_column(Float, nullable=True)
 
 
 class FrameVector(Base):

@@ -8,6 +8,7 @@ stamped on every place / edge row it changes (see ``storage.store``).
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Iterable
 from typing import TYPE_CHECKING, Any
@@ -236,11 +237,17 @@ class Writer:
                 raise ValueError(f"retrieval channel names are strings of 1..64 characters, got {name!r}")
             if not isinstance(data, (bytes, bytearray, memoryview)):
                 raise ValueError(f"retrieval vector {name!r} must be bytes, got {type(data).__name__}")
+        pose = (None,) * 4
+        if frame.pose is not None:
+            pose = tuple(float(v) for v in frame.pose)
+            if len(pose) != 4 or not all(math.isfinite(v) for v in pose):
+                raise ValueError(f"frame pose must be 4 finite numbers (x, y, z, yaw), got {frame.pose!r}")
         f = S.Frame(robot_id=frame.robot_id, session_id=frame.session_id, seq=int(frame.seq), stamp=stamp,
                     place_id=place.id, kind=frame.kind, source=frame.source, grid_rows=rows, grid_cols=cols,
                     category_grid=grid_bytes, descriptor=frame.descriptor, similarity=frame.similarity,
                     thumbnail=frame.thumbnail, thumbnail_type=frame.thumbnail_type or
-                    (None if frame.thumbnail is None else "image/jpeg"))
+                    (None if frame.thumbnail is None else "image/jpeg"),
+                    pose_x=pose[0], pose_y=pose[1], pose_z=pose[2], pose_yaw=pose[3])
         self._s.add(f)
         self._s.flush()
         for name, data in frame.vectors.items():

@@ -182,3 +182,27 @@ def test_replay_a_bag_carries_header_stamps_and_poses_to_the_daemon(tmp_path):
     for i, (_, stamp, pose) in enumerate(proc.seen):
         assert stamp == pytest.approx(1_700_000_000.0 + 0.1 * i, abs=1e-6)
         assert pose[0] == pytest.approx(0.1 * i + 0.02, abs=1e-6) and pose[3] == pytest.approx(0.1 * i)
+
+
+def test_poses_are_stored_with_keyframes_and_returned_in_place_details_and_exports(tmp_path):
+    from api.query import MapQueries
+    from service.config import load_settings
+    from storage import PlaceGraph, open_map_store
+
+    bag = write_bag(tmp_path / "odo", IMAGES, odom=True)
+    db = tmp_path / "m.db"
+    assert cli.main(["run-sequence", str(bag), "--out", str(tmp_path / "r.jsonl"), "--db", str(db),
+                     "--odom-topic", "/odom", "--no-progress"]) == 0
+    store = open_map_store(f"sqlite:///{db}")
+    try:
+        pid = store.list_places(limit=10)[0].id
+        frames = store.frames_of_place(pid, newest_first=False)
+        assert [f.pose[0] for f in frames] == pytest.approx([0.1 * i + 0.02 for i in range(len(frames))], abs=1e-6)
+        detail = MapQueries(store, None, load_settings()).place(pid)
+        assert detail.pose is not None and detail.pose.x == pytest.approx(0.02, abs=1e-6)
+        assert detail.recent_frames[0].pose is not None
+        node = next(n for n in PlaceGraph(store).node_link()["nodes"] if n["id"] == pid)
+        assert node["pose_x"] == pytest.approx(0.02, abs=1e-6) and node["pose_yaw"] == pytest.approx(0.0)
+        assert "pose_x" in PlaceGraph(store).graphml()
+    finally:
+        store.close()

@@ -6,6 +6,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import pytest
 from rosbags.typesys import Stores, get_typestore
 
 from service import ros2_graph
@@ -117,3 +118,43 @@ def test_token_format_pieces():
                                         ros2_graph.qos_string(ros2_graph.RELIABLE, depth=5))
     assert key == ("@ros2_lv/0/abc/0/1/MS/%/%/semslam/%r1%cam/sensor_msgs::msg::dds_::CompressedImage_/"
                    f"{TS.hash_rihs01('sensor_msgs/msg/CompressedImage')}/1:2:1,5:,:,:,,")
+
+
+def test_odometry_topic_gives_frames_the_nearest_pose():
+    from tests.service.test_service_bags import _odom_msg
+
+    class PoseProcessor(FakeProcessor):
+        seen: list = []
+
+        def process_frame(self, robot_id, image, seq, stamp, source=None, pose=None):
+            self.seen.append((robot_id, stamp, pose))
+            return super().process_frame(robot_id, image, seq, stamp, source)
+
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    ros2 = [{"topic": "/fleet/{robot}/camera/image_raw", "odom_topic": "/fleet/{robot}/odom"}]
+    settings = load_settings(zenoh={"listen": [ep]}, http={"enabled": False}, daemon={"stats_log_interval_s": 0},
+                             ingest={"queue_size": 100, "ros2": ros2, "native_frames": False})
+    proc = PoseProcessor()
+    d = Daemon(settings, processor=proc, store=FakeStore()).start()
+    odom_hash = TS.hash_rihs01("nav_msgs/msg/Odometry")
+    try:
+        with open_session(client_settings(ep)) as robot:
+            for k in range(10):  # odometry at 10 Hz from t = 100.0; frames at 100.5 + k (header stamps)
+                msg = _odom_msg(TS, 100.0 + 0.1 * k, x=float(k), yaw=0.0)
+                robot.put(f"0/fleet/r5/odom/nav_msgs::msg::dds_::Odometry_/{odom_hash}",
+                          bytes(TS.serialize_cdr(msg, "nav_msgs/msg/Odometry")))
+            robot.put("0/fleet/r5/odom/nav_msgs::msg::dds_::Odometry_/x", b"\x00\x01\x00\x00\x03")  # bad
+            time.sleep(0.3)
+            for seq in (0, 5):  # header stamps 100.5 and 105.5: the second is too far from any pose
+                robot.put(f"0/fleet/r5/camera/image_raw/sensor_msgs::msg::dds_::Image_/{IMAGE_HASH}", _image_cdr(seq))
+            deadline = time.monotonic() + 10
+            while len(proc.seen) < 2 and time.monotonic() < deadline:
+                time.sleep(0.01)
+    finally:
+        d.request_stop()
+        d.run()
+    assert [(r, s) for r, s, _ in proc.seen] == [("r5", 100.5), ("r5", 105.5)]
+    assert proc.seen[0][2][0] == pytest.approx(5.0)  # the pose at 100.5
+    assert proc.seen[1][2] is None
+    snap = d.stats.snapshot()
+    assert snap["received"] == 2 and snap["warnings"] == {"bad_odometry": 1}

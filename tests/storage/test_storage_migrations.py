@@ -149,6 +149,12 @@ def test_v1_map_is_stamped_and_upgraded_in_place(db_url):
         assert store.upgraded_from == "0001" and store.schema_revision() == migrate.head()
         assert store.schema_version() == 1
         check_v1_data(store, ids)
+        # 0003 (frame pose): the old frames have none, a new frame keeps its pose
+        assert store.get_frame(ids["f1"], vectors=False, thumbnail=False).pose is None
+        with store.write() as w:
+            fid = w.add_frame(FrameRecord(robot_id="r1", seq=9, stamp=9.0, place_id=ids["p1"],
+                                          pose=(1.5, -2.0, 0.25, 3.0)))
+        assert store.get_frame(fid, vectors=False, thumbnail=False).pose == (1.5, -2.0, 0.25, 3.0)
     finally:
         store.close()
     store = open_map_store(db_url, create=False)
