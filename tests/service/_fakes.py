@@ -46,3 +46,16 @@ class FakeProcessor:
         finally:
             with self._lock:
                 self.active[robot_id] -= 1
+
+
+class FakeStore:
+    """A map store stand-in for a daemon with a fake processor (the daemon asks it for the place count)."""
+
+    def __init__(self, places: int = 0) -> None:
+        self.places = places
+
+    def count_places(self):
+        return self.places
+
+    def close(self):
+        pass

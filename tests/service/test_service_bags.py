@@ -147,7 +147,7 @@ def test_replay_a_bag_carries_header_stamps_and_poses_to_the_daemon(tmp_path):
     from service.config import load_settings
     from service.daemon import Daemon
     from tests.conftest import free_port
-    from tests.service._fakes import FakeProcessor
+    from tests.service._fakes import FakeProcessor, FakeStore
 
     class PoseProcessor(FakeProcessor):
         seen: list = []
@@ -156,19 +156,12 @@ def test_replay_a_bag_carries_header_stamps_and_poses_to_the_daemon(tmp_path):
             self.seen.append((seq, stamp, pose))
             return super().process_frame(robot_id, image, seq, stamp, source)
 
-    class Store:
-        def count_places(self):
-            return 0
-
-        def close(self):
-            pass
-
     bag = write_bag(tmp_path / "odo.bag", IMAGES, odom=True, kind="ros1")
     ep = f"tcp/127.0.0.1:{free_port()}"
     settings = load_settings(zenoh={"listen": [ep]}, http={"enabled": False}, daemon={"stats_log_interval_s": 0},
                              ingest={"queue_size": 10})
     proc = PoseProcessor()
-    d = Daemon(settings, processor=proc, store=Store()).start()
+    d = Daemon(settings, processor=proc, store=FakeStore()).start()
     try:
         assert cli.main(["replay", str(bag), "--robot", "bagbot", "--fps", "0", "--connect", ep, "--no-progress",
                          "--odom-topic", "/odom"]) == 0

@@ -15,19 +15,11 @@ from service.config import load_settings
 from service.daemon import Daemon
 from service.zenoh_session import STATS_KEY, client_settings, events_key, frames_key, open_session
 from tests.conftest import free_port
-from tests.service._fakes import FakeProcessor
+from tests.service._fakes import FakeProcessor, FakeStore
 
 IMG = np.random.default_rng(0).integers(0, 255, (48, 64, 3), dtype=np.uint8)
 JPEG = cv2.imencode(".jpg", IMG)[1].tobytes()
 PNG = cv2.imencode(".png", IMG)[1].tobytes()
-
-
-class FakeStore:
-    def count_places(self):
-        return 0
-
-    def close(self):
-        pass
 
 
 def _daemon(ep: str, proc, **ingest):

@@ -14,18 +14,10 @@ from service.config import load_settings
 from service.daemon import Daemon
 from service.zenoh_session import client_settings, open_session
 from tests.conftest import free_port
-from tests.service._fakes import FakeProcessor
+from tests.service._fakes import FakeProcessor, FakeStore
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 IMAGE_HASH = TS.hash_rihs01("sensor_msgs/msg/Image")
-
-
-class FakeStore:
-    def count_places(self):
-        return 0
-
-    def close(self):
-        pass
 
 
 def _tokens(session) -> list[list[str]]:
