@@ -133,7 +133,7 @@ class Daemon:
         self.queues = FrameQueues(self.processor, s.ingest, self.stats, on_outcome=self._publish_event,
                                   on_reject=self._publish_rejected)
         self.queues.start()
-        self.receiver = Receiver(self.session, self.queues, s.ingest, self.stats)
+        self.receiver = Receiver(self.session, self.queues, s.ingest, self.stats, seq_start=self._next_stored_seq)
         self.receiver.start()
         if s.ingest.ros2_graph and any(t.transport == "rmw_zenoh" for t in s.ingest.ros2):
             from service.ros2_graph import Ros2Graph
@@ -225,6 +225,16 @@ class Daemon:
                     pub = self.session.declare_publisher(events_key(rid), encoding=zenoh.Encoding.APPLICATION_JSON)
                     self._publishers[rid] = pub
         pub.put(json.dumps(event_of(outcome, self.daemon_id, processing_ms, total_ms)))
+
+    def _next_stored_seq(self, robot_id: str) -> int:
+        """After the robot's last stored sequence number (0 for a new robot): publishers that send no sequence
+        numbers continue their numbering across daemon restarts (the revisit window is counted in them)."""
+        try:
+            state = self.store.robot_state(robot_id)
+        except Exception as exc:  # a store without robot states (fakes), or a transient database error
+            log.debug("robot_state(%s): %r", robot_id, exc)
+            return 0
+        return 0 if state is None or state.last_seq is None else int(state.last_seq) + 1
 
     def _publish_rejected(self, robot_id: str, event: dict) -> None:
         """A rate-limited ``rejected`` event (``ingest.RejectEvents``) on the robot's events key."""

@@ -394,8 +394,10 @@ class Receiver:
     """Callback subscribers that count and buffer, and the receive thread that checks and enqueues; ``stop()``
     undeclares them (no new frames) and counts what is left in the buffer as dropped (``shutdown``)."""
 
-    def __init__(self, session, queues: FrameQueues, settings: IngestSettings, stats: Stats) -> None:
+    def __init__(self, session, queues: FrameQueues, settings: IngestSettings, stats: Stats,
+                 seq_start: Callable[[str], int] | None = None) -> None:
         self.session = session
+        self.seq_start = seq_start  # first sequence number of a robot that sends none (default 0)
         self.queues = queues
         self.settings = settings
         self.stats = stats
@@ -505,7 +507,8 @@ class Receiver:
         frame.bucket = slot
         frame.received = item.received
         if frame.seq is None:
-            frame.seq = self.stats.auto_seq(slot)
+            start = (lambda: self.seq_start(rid)) if self.seq_start is not None else None
+            frame.seq = self.stats.auto_seq(slot, start)
         else:
             self.stats.on_sequence(slot, frame.seq)
         if frame.stamp is None:

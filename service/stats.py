@@ -26,6 +26,7 @@ import logging
 import threading
 import time
 from collections import Counter, deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -76,7 +77,7 @@ class RobotStats:
     seq_restarts: int = 0
     places: int = 0
     revisits: int = 0
-    next_auto_seq: int = 0  # sequence numbers for publishers that send none
+    next_auto_seq: int | None = None  # sequence numbers for publishers that send none (None: not started)
     last_seen: float = field(default_factory=time.monotonic)
     processed_times: deque = field(default_factory=deque)
     received_times: deque = field(default_factory=deque)
@@ -193,8 +194,14 @@ class Stats:
             bucket.last_rx_seq = seq
             bucket.unseq = 0
 
-    def auto_seq(self, bucket: RobotStats) -> int:
-        """The next sequence number for a robot whose publisher sends none."""
+    def auto_seq(self, bucket: RobotStats, start: Callable[[], int] | None = None) -> int:
+        """The next sequence number for a robot whose publisher sends none; the first one is ``start()`` (e.g.
+        after the robot's last stored sequence number, so a restarted daemon continues its numbering), else 0."""
+        if bucket.next_auto_seq is None:  # only the receive thread assigns: no race on the first one
+            first = start() if start is not None else 0
+            with self._lock:
+                if bucket.next_auto_seq is None:
+                    bucket.next_auto_seq = first
         with self._lock:
             bucket.next_auto_seq += 1
             return bucket.next_auto_seq - 1

@@ -192,3 +192,30 @@ def test_idle_robot_slots_are_freed():
     assert list(snap["robots"]) == ["b"] and snap["robots_expired"] == 1
     assert snap["rejected"] == {"too_many_robots": 1} and snap["processed"] == 2
     assert [r for r, _, _ in proc.calls] == ["a", "b"]
+
+
+def test_robots_without_sequence_numbers_continue_their_stored_numbering(tmp_path):
+    from service.daemon import Daemon
+    from storage import FrameRecord, open_map_store
+
+    store = open_map_store(f"sqlite:///{tmp_path / 'm.db'}")
+    with store.write() as w:  # a previous run stored r1's frames up to seq 41
+        pid = w.add_place("r1", 1.0)
+        w.add_frame(FrameRecord(robot_id="r1", seq=41, stamp=1.0, place_id=pid))
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    settings = load_settings(zenoh={"listen": [ep]}, http={"enabled": False}, daemon={"stats_log_interval_s": 0})
+    proc = FakeProcessor()
+    d = Daemon(settings, processor=proc, store=store).start()
+    try:
+        with open_session(client_settings(ep)) as robot:
+            _wait_matching(robot, frames_key("r1"))
+            for r in ("r1", "r1", "new"):
+                robot.put(frames_key(r), JPEG)
+            deadline = time.monotonic() + 10
+            while len(proc.calls) < 3 and time.monotonic() < deadline:
+                time.sleep(0.01)
+    finally:
+        d.request_stop()
+        d.run()
+        store.close()
+    assert sorted((r, s) for r, s, _ in proc.calls) == [("new", 0), ("r1", 42), ("r1", 43)]
