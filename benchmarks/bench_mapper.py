@@ -1,12 +1,25 @@
-"""Mapper benchmark: ``Mapper.process_frame`` and ``Mapper.lookup`` on simulator frames, default settings.
+"""Mapper benchmark: ``Mapper.process_frame`` and ``Mapper.lookup`` on simulator frames, default settings, against
+an ORB yardstick measured in the same process on the same frames.
 
-Frames of a simulated tour (``simulator.iter_frames``) are rendered before timing; the mapper writes a fresh SQLite
-map in a temporary folder (the daemon's default storage). OpenCV, BLAS and faiss run on one thread each.
-Prints, per frame size: per-stage p50 / p90 ms per frame (describe = core pipeline, vectors = ORB + retrieval
-vectors, revisit = index query + verification + filter, store = database + memories), frames/s of one
-thread, and lookup latency p50 / p99 by JPEG image and by stored frame id.
+Frames of a simulated tour (``simulator.iter_frames``) are rendered and JPEG-encoded (quality 90, as a robot
+publishes them) before timing; the mapper writes a fresh SQLite map in a temporary folder (the daemon's default
+storage). OpenCV, BLAS and faiss run on one thread each. Sections (each prints its goal, met or not):
 
-    .venv/bin/python benchmarks/bench_mapper.py [--frames 300] [--sizes 640x480,320x240] [--lookups 100]
+* ``stages``: per 640x480 frame, p50 / p90 ms of each stage: decode (``cv2.imdecode`` of the JPEG), prepare
+  (patch signatures, ORB, gradient grid, thumbnail, vocabulary snapshot search: outside the lock), describe (Fuzzy
+  ART + semantic descriptor), vectors (visual words), revisit (index query + verification + filter), store
+  (database + memories), total = decode + ``process_frame`` wall time. Yardstick: one OpenCV ORB extraction
+  (500 features, defaults) on the same decoded frame, timed right after it (so machine load hits both alike).
+  Goal: total <= 3x ORB. Also lookup by JPEG / by frame id p50 / p99 (goal: JPEG p99 <= 2x ORB).
+* ``growth``: a ``--growth``-frame tour (default 2000): median total of the last 300 frames vs frames 100-399
+  (goal <= 1.3x) and RSS growth per stored keyframe between frame 400 and the end (goal <= 5 KB).
+* ``synthetic``: the same frames through two mappers, one on an empty map and one whose retrieval index also
+  holds ``--synthetic`` (default 100k) synthetic keyframes (another robot; 300 Zipf-drawn visual words, a random
+  unit gradient vector, 80 layout terms each), frames alternating between the two: the added median ms per
+  frame (goal <= 2 ms); and the retrieval index query alone at that size, p50 / p99 (goal p99 <= 5 ms).
+
+    .venv/bin/python benchmarks/bench_mapper.py [--frames 300] [--sizes 640x480] [--lookups 100]
+        [--growth 2000] [--synthetic 100000] [--sections stages,growth,synthetic]
 """
 
 from __future__ import annotations
@@ -28,43 +41,94 @@ import numpy as np  # noqa: E402
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-STAGES = ("prepare", "describe", "vectors", "revisit", "store", "total")
+STAGES = ("decode", "prepare", "describe", "vectors", "revisit", "store", "total")
+SYNTHETIC_ROBOT = "synthetic"
 
 
 def _pct(xs, q):
     return float(np.percentile(np.asarray(xs, np.float64), q)) if len(xs) else float("nan")
 
 
-def run(size: tuple[int, int], frames: int, lookups: int, seed: int) -> dict:
+def _met(ok: bool) -> str:
+    return "met" if ok else "NOT met"
+
+
+def rss_kib() -> float:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1024
+
+
+def jpeg_frames(seed: int, frames: int, size: tuple[int, int]) -> list[bytes]:
+    from simulator.writer import iter_frames
+
+    return [cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 90])[1].tobytes()
+            for _, img, _, _ in iter_frames(seed, frames, size)]
+
+
+def decode(b: bytes) -> np.ndarray:
+    return cv2.imdecode(np.frombuffer(b, np.uint8), cv2.IMREAD_COLOR)
+
+
+def open_mapper(tmp: str, name: str):
     from service import mapper as mapper_mod
     from service.config import load_settings
-    from simulator.writer import iter_frames
     from storage import open_map_store
 
-    images = [img for _, img, _, _ in iter_frames(seed, frames, size)]
     settings = load_settings(None)
+    store = open_map_store(f"sqlite:///{tmp}/{name}.db", keep_last_frames=settings.storage.keep_last_frames,
+                           frames_per_transaction=settings.storage.frames_per_transaction)
+    return mapper_mod.Mapper(store, settings), store
+
+
+class Yardstick:
+    """One OpenCV ORB extraction, 500 features (OpenCV defaults otherwise), on a decoded frame."""
+
+    def __init__(self) -> None:
+        self.orb = cv2.ORB_create(nfeatures=500)
+
+    def __call__(self, img: np.ndarray) -> float:
+        t = time.perf_counter()
+        self.orb.detectAndCompute(img, None)
+        return (time.perf_counter() - t) * 1e3
+
+
+def mapped(mapper, jpegs: list[bytes], orb: Yardstick | None = None, on_frame=None) -> dict[str, list[float]]:
+    """Every frame decoded + ``process_frame`` (and the yardstick on the same decoded frame, right after)."""
+    timings: dict[str, list[float]] = {s: [] for s in (*STAGES, "orb")}
+    for i, b in enumerate(jpegs):
+        t = time.perf_counter()
+        img = decode(b)
+        dec = (time.perf_counter() - t) * 1e3
+        out = mapper.process_frame("r1", img, i, float(i))
+        for s in STAGES[1:-1]:
+            timings[s].append(out.timings_ms.get(s, float("nan")))
+        timings["decode"].append(dec)
+        timings["total"].append(dec + out.timings_ms["total"])
+        if orb is not None:
+            timings["orb"].append(orb(img))
+        if on_frame is not None:
+            on_frame(i, out)
+    return timings
+
+
+def stages(size: tuple[int, int], frames: int, lookups: int, seed: int) -> None:
+    w, h = size
+    jpegs = jpeg_frames(seed, frames, size)
+    orb = Yardstick()
     with tempfile.TemporaryDirectory() as tmp:
-        store = open_map_store(f"sqlite:///{tmp}/map.db", keep_last_frames=settings.storage.keep_last_frames,
-                               frames_per_transaction=settings.storage.frames_per_transaction)
-        mapper = mapper_mod.Mapper(store, settings)
-        timings: dict[str, list[float]] = {s: [] for s in STAGES}
-        revisits = 0
+        mapper, store = open_mapper(tmp, "map")
+        revisits = []
         t0 = time.perf_counter()
-        for i, img in enumerate(images):
-            out = mapper.process_frame("r1", img, i, float(i))
-            revisits += out.revisit is not None
-            for s in STAGES:
-                timings[s].append(out.timings_ms.get(s, float("nan")))
+        tm = mapped(mapper, jpegs, orb, lambda i, out: revisits.append(out.revisit is not None))
         wall = time.perf_counter() - t0
         rng = np.random.default_rng(seed)
-        picks = rng.integers(0, len(images), size=lookups)
-        jpegs = [cv2.imencode(".jpg", images[int(i)], [cv2.IMWRITE_JPEG_QUALITY, 90])[1].tobytes() for i in picks]
-        by_image = []
-        for b in jpegs:
+        by_image, orb_lookup = [], []
+        for i in rng.integers(0, len(jpegs), size=lookups):
             t = time.perf_counter()
-            img = cv2.imdecode(np.frombuffer(b, np.uint8), cv2.IMREAD_COLOR)
+            img = decode(jpegs[int(i)])
             mapper.lookup(image=img)
             by_image.append((time.perf_counter() - t) * 1e3)
+            orb_lookup.append(orb(img))
         fids = [int(f) for f in mapper.detector.keys]
         by_id = []
         for i in rng.integers(0, len(fids), size=lookups):
@@ -72,15 +136,112 @@ def run(size: tuple[int, int], frames: int, lookups: int, seed: int) -> dict:
             mapper.lookup(frame_id=fids[int(i)])
             by_id.append((time.perf_counter() - t) * 1e3)
         mapper.close()
-        return {"timings": timings, "fps": len(images) / wall, "revisits": revisits, "keyframes": len(fids),
-                "by_image": by_image, "by_id": by_id}
+        store.close()
+    table = "  ".join(f"{s} {_pct(tm[s], 50):.1f}/{_pct(tm[s], 90):.1f}" for s in STAGES)
+    print(f"{w}x{h}: ms p50/p90  {table}")
+    print(f"{w}x{h}: {len(jpegs) / wall:.1f} frames/s (one thread, wall, ORB yardstick included), "
+          f"{len(fids)} keyframes, {sum(revisits)} revisit frames")
+    orb50 = _pct(tm["orb"], 50)
+    ratio = _pct(tm["total"], 50) / orb50
+    print(f"{w}x{h}: ORB yardstick (500 features, same frames) p50 {orb50:.2f} ms; mapper total p50 "
+          f"{_pct(tm['total'], 50):.2f} ms = {ratio:.2f}x ORB (goal <= 3x: {_met(ratio <= 3)}); "
+          f"mean {np.mean(tm['total']):.2f} ms = {np.mean(tm['total']) / np.mean(tm['orb']):.2f}x")
+    lk = _pct(by_image, 99) / _pct(orb_lookup, 50)
+    print(f"{w}x{h}: lookup by JPEG (decode included) p50 {_pct(by_image, 50):.1f} p99 {_pct(by_image, 99):.1f} ms "
+          f"= {lk:.2f}x ORB p50 {_pct(orb_lookup, 50):.2f} (goal p99 <= 2x: {_met(lk <= 2)}); by frame id p50 "
+          f"{_pct(by_id, 50):.1f} p99 {_pct(by_id, 99):.1f} ms")
+
+
+def growth(size: tuple[int, int], frames: int, seed: int) -> None:
+    w, h = size
+    t = time.perf_counter()
+    jpegs = jpeg_frames(seed, frames, size)
+    print(f"growth: {len(jpegs)} frames {w}x{h} rendered in {time.perf_counter() - t:.0f} s")
+    marks: dict[int, tuple[float, int]] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        mapper, store = open_mapper(tmp, "growth")
+
+        def mark(i, _out):
+            if i in (399, len(jpegs) - 1):
+                marks[i] = (rss_kib(), mapper.stats["keyframes"])
+
+        tm = mapped(mapper, jpegs, Yardstick(), mark)
+        words = len(mapper.detector.vocabulary)
+        mapper.close()
+        store.close()
+    total = np.asarray(tm["total"])
+    early, late = float(np.median(total[100:400])), float(np.median(total[-300:]))
+    orb_early, orb_late = float(np.median(tm["orb"][100:400])), float(np.median(tm["orb"][-300:]))
+    r = late / early
+    print(f"growth: median total frames 100-399 {early:.2f} ms, last 300 {late:.2f} ms: {r:.2f}x (goal <= 1.3x: "
+          f"{_met(r <= 1.3)}); ORB yardstick {orb_early:.2f} / {orb_late:.2f} ms; {words} visual words")
+    (rss0, k0), (rss1, k1) = marks[399], marks[len(jpegs) - 1]
+    per = (rss1 - rss0) / max(k1 - k0, 1)
+    print(f"growth: RSS {rss0 / 1024:.0f} MiB at frame 400 ({k0} keyframes), {rss1 / 1024:.0f} MiB at the end ({k1}): "
+          f"{per:.1f} KiB per stored keyframe (goal <= 5 KB: {_met(per * 1.024 <= 5)})")
+
+
+def synthetic_rows(n: int, vocabulary: int, dim: int, seed: int):
+    """``n`` synthetic keyframes' retrieval vectors (Zipf-drawn words, random unit gradient, 80 layout terms)."""
+    from semslam_core.retrieval_index import Query
+
+    rng = np.random.default_rng(seed)
+    zipf = 1.0 / np.arange(1, vocabulary + 1) ** 0.8
+    zipf /= zipf.sum()
+    words = rng.choice(vocabulary, (n, 300), p=zipf)
+    layout = rng.integers(0, 2_000, (n, 80))
+    grad = rng.random((n, dim), dtype=np.float32)
+    grad /= np.linalg.norm(grad, axis=1, keepdims=True)
+    return [Query(words[i], grad[i], layout[i]) for i in range(n)]
+
+
+def synthetic(size: tuple[int, int], frames: int, n: int, seed: int) -> None:
+    w, h = size
+    jpegs = jpeg_frames(seed, frames, size)
+    with tempfile.TemporaryDirectory() as tmp:
+        empty, s0 = open_mapper(tmp, "empty")
+        big, s1 = open_mapper(tmp, "big")
+        det = big.detector
+        dim = det.index.gradient.dim
+        t = time.perf_counter()
+        rows = synthetic_rows(n, det.config.max_words, dim, seed)
+        # keys that are no stored frame: never a place, no geometric check (the loader finds nothing)
+        det.restore([SYNTHETIC_ROBOT] * n, list(range(n)), list(range(-1, -n - 1, -1)), rows)
+        print(f"synthetic: {n} keyframes added to the index in {time.perf_counter() - t:.0f} s")
+        rng = np.random.default_rng(seed)
+        q_ms = []
+        for _ in range(200):  # the index query alone at this size (as Mapper.lookup runs it)
+            q = rows[int(rng.integers(0, n))]
+            t = time.perf_counter()
+            det.index.query(q, det.index.allowed("r1", 0, det.config.recent_window), k=det.config.retrieve_k)
+            q_ms.append((time.perf_counter() - t) * 1e3)
+        del rows
+        a, b = [], []
+        for i, jpg in enumerate(jpegs):  # alternate so that machine load hits both alike
+            for mapper, acc in ((empty, a), (big, b)):
+                t = time.perf_counter()
+                mapper.process_frame("r1", decode(jpg), i, float(i))
+                acc.append((time.perf_counter() - t) * 1e3)
+        for m, s in ((empty, s0), (big, s1)):
+            m.close()
+            s.close()
+    skip = min(50, len(a) // 4)
+    ma, mb = float(np.median(a[skip:])), float(np.median(b[skip:]))
+    print(f"synthetic: {w}x{h} median ms per frame: empty map {ma:.2f}, +{n} keyframes {mb:.2f}: adds "
+          f"{mb - ma:.2f} ms (goal <= 2 ms: {_met(mb - ma <= 2)})")
+    p99 = _pct(q_ms, 99)
+    print(f"synthetic: retrieval index query at {n} keyframes p50 {_pct(q_ms, 50):.2f} p99 {p99:.2f} ms "
+          f"(goal p99 <= 5 ms: {_met(p99 <= 5)})")
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=300)
-    ap.add_argument("--sizes", default="640x480,320x240")
+    ap.add_argument("--frames", type=int, default=300, help="frames of the stages / synthetic sections")
+    ap.add_argument("--sizes", default="640x480", help="frame sizes of the stages section, e.g. 640x480,320x240")
     ap.add_argument("--lookups", type=int, default=100)
+    ap.add_argument("--growth", type=int, default=2000, help="frames of the growth tour (640x480)")
+    ap.add_argument("--synthetic", type=int, default=100_000, help="synthetic keyframes of the synthetic section")
+    ap.add_argument("--sections", default="stages,growth,synthetic")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)
@@ -90,17 +251,17 @@ def main(argv=None) -> int:
         faiss.omp_set_num_threads(1)
     except ImportError:
         pass
-    print(f"bench_mapper: {args.frames} simulator frames (seed {args.seed}), default settings, 1 thread; "
+    sections = set(args.sections.split(","))
+    print(f"bench_mapper: simulator frames (seed {args.seed}) as JPEG q90, default settings, 1 thread; "
           f"load {os.getloadavg()[0]:.1f}")
-    for text in args.sizes.split(","):
-        w, h = (int(v) for v in text.lower().split("x"))
-        r = run((w, h), args.frames, args.lookups, args.seed)
-        stages = "  ".join(f"{s} {_pct(r['timings'][s], 50):.1f}/{_pct(r['timings'][s], 90):.1f}" for s in STAGES)
-        print(f"{w}x{h}: ms p50/p90  {stages}")
-        print(f"{w}x{h}: {r['fps']:.1f} frames/s (one thread, wall), {r['keyframes']} keyframes, "
-              f"{r['revisits']} revisit frames")
-        print(f"{w}x{h}: lookup by JPEG p50 {_pct(r['by_image'], 50):.1f} p99 {_pct(r['by_image'], 99):.1f} ms; "
-              f"by frame id p50 {_pct(r['by_id'], 50):.1f} p99 {_pct(r['by_id'], 99):.1f} ms")
+    if "stages" in sections:
+        for text in args.sizes.split(","):
+            w, h = (int(v) for v in text.lower().split("x"))
+            stages((w, h), args.frames, args.lookups, args.seed)
+    if "growth" in sections:
+        growth((640, 480), args.growth, args.seed)
+    if "synthetic" in sections:
+        synthetic((640, 480), args.frames, args.synthetic, args.seed)
     return 0
 
 

@@ -5,7 +5,10 @@ One JSON object per line per frame, in order::
     {"frame": i, "source": "...", "place_id": p, "new_place": bool, "similarity": s,
      "revisit": {"place_id": q, "frame": j, "score": x} | null,
      "candidates": [{"frame": j, "place_id": q, "score": x}, ...],
-     "pose": [x, y, z, yaw] | null}
+     "pose": [x, y, z, yaw] | null, "ms": t}
+
+``ms``: the frame's processing time in the mapper (wall milliseconds of ``Mapper.process_frame``, reading the
+frame excluded).
 
 A bag (rosbag2 folder / ``.mcap`` / ``.db3`` / ROS 1 ``.bag``) is read through ``service.bag_source``: ``--topic``
 picks the image topic, the header stamps are the frames' stamps, ``--odom-topic`` (``nav_msgs/Odometry`` or a TF
@@ -120,6 +123,7 @@ def run(args: argparse.Namespace) -> int:
                     "candidates": [{**ref(c.frame_id), "place_id": c.place_id, "score": round(c.score, 4)}
                                    for c in res.candidates],
                     "pose": None if info.pose is None else [round(v, 6) for v in info.pose],
+                    "ms": round(res.timings_ms.get("total", float("nan")), 3),
                 }
                 out.write(json.dumps(line) + "\n")
                 bar.update(1)

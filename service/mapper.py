@@ -345,9 +345,11 @@ class Mapper:
         if self.localizes(robot_id):
             return self.localize(robot_id, image, seq, stamp)
 
+        t_in = time.perf_counter()
         prep = self._prepare(image, thumbnail=True, words=True)
         image = prep.image
         patches = patch_view(to_bgr_uint8(image), self.core.grid)
+        t_wait = time.perf_counter()
         with self._lock:
             t0 = time.perf_counter()
             desc = self._describe(prep.signatures, learn=True)
@@ -441,8 +443,10 @@ class Mapper:
             self.stats["frames"] += 1
             t4 = time.perf_counter()
         timings = dict(desc.timings_ms)
-        timings.update({"prepare": prep.ms, "describe": (t1 - t0) * 1e3, "vectors": (t2 - t1) * 1e3,
-                        "revisit": (t3 - t2) * 1e3, "store": (t4 - t3) * 1e3, "total": prep.ms + (t4 - t0) * 1e3})
+        # "total": this frame's wall time in the mapper, entry to return (lock wait included, shown as "wait")
+        timings.update({"prepare": prep.ms, "wait": (t0 - t_wait) * 1e3, "describe": (t1 - t0) * 1e3,
+                        "vectors": (t2 - t1) * 1e3, "revisit": (t3 - t2) * 1e3, "store": (t4 - t3) * 1e3,
+                        "total": (time.perf_counter() - t_in) * 1e3})
         timings["words"] = prep.words_ms  # part of "prepare"
         return FrameOutcome(robot_id, int(seq), float(stamp), int(place_id), new_place, float(decision.similarity),
                             frame_id, revisit, candidates, timings, kind_frame if frame_id is not None else None)

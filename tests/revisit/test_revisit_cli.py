@@ -4,6 +4,7 @@ corridor figures on the real dataset (skips without ../shared)."""
 from __future__ import annotations
 
 import json
+import time
 
 import cv2
 import numpy as np
@@ -41,11 +42,17 @@ def test_run_sequence_and_evaluate(tmp_path):
     cfg = tmp_path / "c.toml"
     cfg.write_text("[storage]\nframe_sample_every = 1\n[core]\nplace_threshold = 6.5\n")
     out = tmp_path / "r.jsonl"
+    t0 = time.perf_counter()
     assert main(["run-sequence", str(src), "--out", str(out), "--config", str(cfg),
                  "--db", str(tmp_path / "m.db"), "--no-progress"]) == 0
+    wall_ms = (time.perf_counter() - t0) * 1e3
     lines = [json.loads(x) for x in out.read_text().splitlines()]
     assert [x["frame"] for x in lines] == list(range(40))
-    assert set(lines[0]) == {"frame", "source", "place_id", "new_place", "similarity", "revisit", "candidates", "pose"}
+    assert set(lines[0]) == {"frame", "source", "place_id", "new_place", "similarity", "revisit", "candidates", "pose",
+                             "ms"}
+    # each frame's time in the mapper: positive, and together no more than the whole run took
+    assert all(isinstance(x["ms"], float) and x["ms"] > 0 for x in lines)
+    assert sum(x["ms"] for x in lines) <= wall_ms
     assert lines[0]["new_place"] and lines[0]["source"] == "0000.png"
     hits = [x for x in lines[20:] if x["revisit"]]
     assert len(hits) >= 10 and all(x["revisit"]["frame"] in truth[x["frame"]] for x in hits)
