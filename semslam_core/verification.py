@@ -1,6 +1,7 @@
 """Verification of revisit candidates (beyond the thesis, with the thesis' comparison as one signal).
 
-- Geometric check: ORB descriptors matched with OpenCV's brute-force Hamming matcher (Lowe ratio test), then
+- Geometric check: ORB descriptors matched by brute-force Hamming 2-NN (faiss binary flat index: the same pairs
+  as OpenCV's ``BFMatcher.knnMatch``, as arrays instead of per-match Python objects) with Lowe's ratio test, then
   robust estimation (OpenCV USAC_ACCURATE by default, classic RANSAC as ``method="ransac"``) of the fundamental
   matrix (``cv2.findFundamentalMat``; epipolar geometry fits a robot that moved
   sideways); the score is the inlier count. ``findHomography`` is available as ``model="homography"``.
@@ -13,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import cv2
+import faiss
 import numpy as np
 
 from .comparison import compare
@@ -46,7 +48,6 @@ class GeometricVerifier:
             raise ValueError(f"unknown geometric model {self.config.model!r}")
         if self.config.method not in _METHODS:
             raise ValueError(f"unknown robust estimator {self.config.method!r}")
-        self._matcher = cv2.BFMatcher(cv2.NORM_HAMMING)
 
     def inliers(self, a: Features, b: Features, words_a: np.ndarray | None = None,
                 words_b: np.ndarray | None = None) -> int:
@@ -58,15 +59,10 @@ class GeometricVerifier:
         if c.matching == "words" and words_a is not None and words_b is not None:
             qi, ti = word_matches(words_a, words_b)
             return self._ransac(a.points[qi], b.points[ti])
-        pairs = self._matcher.knnMatch(a.descriptors, b.descriptors, k=2)
-        qi, ti = [], []
-        for p in pairs:
-            if len(p) == 2 and p[0].distance < c.ratio * p[1].distance:
-                qi.append(p[0].queryIdx)
-                ti.append(p[0].trainIdx)
+        qi, ti = ratio_matches(a.descriptors, b.descriptors, c.ratio)
         if len(qi) < c.min_matches:
             return 0
-        return self._ransac(a.points[np.asarray(qi)], b.points[np.asarray(ti)])
+        return self._ransac(a.points[qi], b.points[ti])
 
     def _ransac(self, p1: np.ndarray, p2: np.ndarray) -> int:
         c = self.config
@@ -82,6 +78,20 @@ class GeometricVerifier:
         except cv2.error:  # USAC asserts on degenerate point sets (no model): no geometric verdict
             return 0
         return 0 if mask is None else int(mask.sum())
+
+
+def ratio_matches(query: np.ndarray, train: np.ndarray, ratio: float) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs (i, j): ``train[j]`` is the Hamming-nearest of ``query[i]`` and nearer than ``ratio`` times the
+    second nearest (Lowe's test; a tie for the nearest fails it, so the pairs do not depend on tie order)."""
+    q = np.ascontiguousarray(query, np.uint8)
+    t = np.ascontiguousarray(train, np.uint8)
+    if len(q) == 0 or len(t) < 2:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    index = faiss.IndexBinaryFlat(8 * t.shape[1])
+    index.add(t)
+    dist, ids = index.search(q, 2)
+    ok = np.flatnonzero((ids[:, 1] >= 0) & (dist[:, 0] < ratio * dist[:, 1]))
+    return ok.astype(np.int64), ids[ok, 0].astype(np.int64)
 
 
 def semantic_similarity(a: SemanticDescriptor, b: SemanticDescriptor, fis: SimilarityFIS) -> float:

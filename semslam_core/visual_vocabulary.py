@@ -55,10 +55,14 @@ class VisualVocabulary:
 
     def snapshot_nearest(self, descriptors: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
         """``nearest`` among the words that exist now, ``(ids, distances, n_words)``, on a private copy of the
-        index: safe while another thread quantises (words are append-only and never move, so the first n rows stay
-        valid). Pass the result to ``quantize(prior=...)``, which then only searches the words added since."""
+        index (of a full vocabulary: its own, which no longer changes): safe while another thread quantises (words
+        are append-only and never move, so the first n rows stay valid). Pass the result to
+        ``quantize(prior=...)``, which then only searches the words added since."""
         d = self._check(descriptors)
         n = self._n  # read before _words: a growing _words holds the first n rows before it is swapped in
+        if n >= self.max_words:  # full: the index never changes again, search it as it is (no copy)
+            ids, dist = self.nearest(d)
+            return ids, dist, n
         words = self._words[:n]
         if n == 0 or len(d) == 0:
             return (np.full(len(d), -1, np.int64), np.full(len(d), 8 * DESCRIPTOR_BYTES + 1, np.int64), n)

@@ -3,6 +3,7 @@ temporal filter, detector."""
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -12,7 +13,7 @@ from semslam_core.place_recognition import FilterConfig, TemporalFilter
 from semslam_core.retrieval_descriptor import FeatureExtractor, Features, gradient_grid, layout_terms
 from semslam_core.retrieval_index import ChannelWeights, DenseChannel, Query, RetrievalIndex, SparseChannel
 from semslam_core.revisit_detector import RevisitDetector
-from semslam_core.verification import GeometricVerifier, word_matches
+from semslam_core.verification import GeometricVerifier, ratio_matches, word_matches
 from semslam_core.visual_vocabulary import VisualVocabulary
 
 from .synth import route, two_traversals, world
@@ -146,6 +147,24 @@ def test_word_matches_and_geometric_check():
     assert same > 30 and same > 3 * max(diff, 1)
 
 
+def test_ratio_matches_equal_opencv_knn_match():
+    """The vectorised 2-NN ratio test gives exactly the pairs of OpenCV's BFMatcher.knnMatch + Lowe's test, on
+    real ORB descriptors (many ties) and on random ones."""
+    w = world(width=800, seed=4)
+    ext = FeatureExtractor()
+    rng = np.random.default_rng(1)
+    sets = [(ext.features(route(w, 1, shift=s)[0]).descriptors, ext.features(route(w, 1, shift=s + 9, seed=3)[0])
+             .descriptors) for s in (100, 300)]
+    sets.append((rng.integers(0, 256, (200, 32), dtype=np.uint8), rng.integers(0, 256, (150, 32), dtype=np.uint8)))
+    sets.append((sets[0][0], sets[0][0][:1]))  # one train descriptor: no second neighbour, no match
+    bf = cv2.BFMatcher(cv2.NORM_HAMMING)
+    for qd, td in sets:
+        want = [(p[0].queryIdx, p[0].trainIdx) for p in bf.knnMatch(qd, td, k=2)
+                if len(p) == 2 and p[0].distance < 0.8 * p[1].distance]
+        qi, ti = ratio_matches(qd, td, 0.8)
+        assert list(zip(qi.tolist(), ti.tolist(), strict=True)) == want
+
+
 def test_gradient_grid_and_layout_terms():
     assert gradient_grid(np.zeros((32, 64), np.uint8)) is None  # flat (tunnel) frame: no vector
     v = gradient_grid(world(width=200)[:, :160])
@@ -247,3 +266,15 @@ def test_snapshot_nearest_then_quantize_equals_quantize(seed, n_words, n_between
     np.testing.assert_array_equal(a.words, b.words)
     with pytest.raises(ValueError, match="prior"):
         a.quantize(q[:3], prior=prior)
+
+
+def test_snapshot_of_a_full_vocabulary_is_exact():
+    rng = np.random.default_rng(2)
+    voc = VisualVocabulary(new_word_distance=40, max_words=30)
+    voc.quantize(rng.integers(0, 256, (40, 32), dtype=np.uint8))
+    q = rng.integers(0, 256, (25, 32), dtype=np.uint8)
+    prior = voc.snapshot_nearest(q)
+    assert len(voc) == 30 and prior[2] == 30
+    d = _hamming(q, voc.words)
+    np.testing.assert_array_equal(prior[1], d.min(axis=1))
+    np.testing.assert_array_equal(voc.quantize(q, prior=prior), voc.quantize(q))
