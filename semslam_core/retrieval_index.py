@@ -1,5 +1,6 @@
 """Retrieval index over stored keyframes (beyond the thesis): incremental add, k-nearest candidates by library
-calls (scipy.sparse inverted files, numpy / faiss for dense vectors), never a Python loop over stored places.
+calls (inverted files of C arrays read as numpy, scipy.sparse, numpy / faiss for dense vectors), never a Python
+loop over stored places.
 
 Rows are positions 0..n-1 in insertion order; the caller maps rows to frame ids. Each channel scores the query
 against every stored row (sparse: through the inverted file, touching only the postings of the query's terms;
@@ -21,6 +22,7 @@ before the cosine (the component every frame of the map shares, e.g. its season,
 
 from __future__ import annotations
 
+from array import array
 from dataclasses import dataclass, field
 
 import faiss
@@ -29,24 +31,22 @@ import scipy.sparse as sp
 
 
 class SparseChannel:
-    """tf-idf inverted file. Postings live in a scipy CSR matrix (terms x rows) plus, for the rows added since the
-    last merge, per-term posting lists; the delta is merged (one ``sp.hstack``) when it reaches a quarter of the
-    index (at least ``merge_every`` rows), so adding stays amortised O(terms of the row). Score of row d for
-    query q: ``sum_t tf_q(t) idf(t)^2 tf_d(t) / ||tf_q idf||``, with ``tf_d`` the L2-normalised term counts of d
-    and ``idf(t) = log(N / df(t))`` at query time."""
+    """tf-idf inverted file: per term, the rows that hold it and their tf weights, in two growable C arrays
+    (``array.array``: adding a row appends to its own terms' postings only, 8 bytes per posting, never a merge;
+    queries read them as numpy views). Score of row d for query q: ``sum_t tf_q(t) idf(t)^2 tf_d(t) /
+    ||tf_q idf||``, with ``tf_d`` the L2-normalised term counts of d and ``idf(t) = log(N / df(t))`` at query
+    time; a query reads only the postings of its own terms and sums them with one sparse-to-dense scatter."""
 
-    def __init__(self, merge_every: int = 1024, max_df: float = 0.05):
-        self.merge_every = merge_every
+    def __init__(self, max_df: float = 0.05):
         self.max_df = max_df  # terms in more than this share of the rows are stop words: skipped by queries
         self.n = 0
-        self._main = sp.csr_matrix((0, 0), dtype=np.float32)  # (terms, rows)
-        self._main_rows = 0
-        self._delta: list[tuple[int, np.ndarray, np.ndarray]] = []
-        self._dpost: dict[int, tuple[list[int], list[float]]] = {}
+        self._rows: list[array] = []  # term -> rows holding it (int32, ascending)
+        self._tf: list[array] = []  # term -> tf_d(t) of each of those rows (float32)
         self._df = np.zeros(0, np.int64)
 
     @staticmethod
-    def _tf(terms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _weights(terms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(unique terms, L2-normalised counts as float32) of a bag of terms (negative ids ignored)."""
         t = np.asarray(terms, np.int64)
         t = t[t >= 0]
         if len(t) == 0:
@@ -55,62 +55,49 @@ class SparseChannel:
         w = c.astype(np.float32)
         return u, w / np.float32(np.linalg.norm(w))
 
-    def _count(self, u: np.ndarray) -> None:
-        if len(u):
-            top = int(u[-1]) + 1
-            if top > len(self._df):
-                self._df = np.concatenate([self._df, np.zeros(max(top - len(self._df), len(self._df)), np.int64)])
-            self._df[u] += 1
+    def _grow(self, top_term: int) -> None:
+        if top_term > len(self._df):
+            new = max(top_term, 2 * len(self._df)) - len(self._df)
+            self._df = np.concatenate([self._df, np.zeros(new, np.int64)])
+            self._rows.extend(array("i") for _ in range(new))
+            self._tf.extend(array("f") for _ in range(new))
 
     def add(self, terms: np.ndarray) -> int:
-        u, w = self._tf(terms)
+        u, w = self._weights(terms)
         row = self.n
-        self.n += 1
-        self._count(u)
-        self._delta.append((row, u, w))
+        if len(u):
+            self._grow(int(u[-1]) + 1)
+            self._df[u] += 1
+        rows, tf = self._rows, self._tf
         for t, wt in zip(u.tolist(), w.tolist(), strict=True):  # this row's terms, not the stored rows
-            post = self._dpost.get(t)
-            if post is None:
-                post = self._dpost[t] = ([], [])
-            post[0].append(row)
-            post[1].append(wt)
-        if len(self._delta) >= max(self.merge_every, self.n // 4):
-            self._merge()
+            rows[t].append(row)
+            tf[t].append(wt)
+        self.n += 1
         return row
 
     def bulk_add(self, rows_terms: list[np.ndarray]) -> None:
-        """Add many rows at once (rebuilding the index from stored vectors): one matrix, no per-row work."""
-        if self._delta:
-            self._merge()
-        tfs = [self._tf(t) for t in rows_terms]
-        for u, _ in tfs:
-            self._count(u)
-        self._delta = [(self.n + i, u, w) for i, (u, w) in enumerate(tfs)]
+        """Add many rows at once (rebuilding the index from stored vectors): postings sorted by term in one go."""
+        tfs = [self._weights(t) for t in rows_terms]
+        lengths = np.array([len(u) for u, _ in tfs], np.int64)
+        if lengths.sum():
+            terms = np.concatenate([u for u, _ in tfs])
+            weights = np.concatenate([w for _, w in tfs])
+            rows = np.repeat(np.arange(self.n, self.n + len(tfs), dtype=np.int32), lengths)
+            self._grow(int(terms.max()) + 1)
+            order = np.argsort(terms, kind="stable")  # stable: rows stay ascending within a term
+            terms, rows, weights = terms[order], rows[order], weights[order]
+            starts = np.flatnonzero(np.r_[True, terms[1:] != terms[:-1]])
+            ends = np.r_[starts[1:], len(terms)]
+            for s0, e0 in zip(starts.tolist(), ends.tolist(), strict=True):  # one step per distinct term
+                t = int(terms[s0])
+                self._rows[t].frombytes(rows[s0:e0].tobytes())
+                self._tf[t].frombytes(weights[s0:e0].tobytes())
+                self._df[t] += e0 - s0
         self.n += len(tfs)
-        self._merge()
-
-    def _merge(self) -> None:
-        n_terms = len(self._df)
-        if self._delta:
-            cols = np.concatenate([np.full(len(u), r - self._main_rows, np.int64) for r, u, _ in self._delta])
-            rows = np.concatenate([u for _, u, _ in self._delta])
-            vals = np.concatenate([w for _, _, w in self._delta])
-        else:
-            cols = rows = np.zeros(0, np.int64)
-            vals = np.zeros(0, np.float32)
-        delta = sp.csr_matrix((vals, (rows, cols)), shape=(n_terms, self.n - self._main_rows), dtype=np.float32)
-        main = self._main
-        if main.shape[0] < n_terms:  # new terms: empty rows at the bottom
-            indptr = np.concatenate([main.indptr, np.full(n_terms - main.shape[0], main.indptr[-1])])
-            main = sp.csr_matrix((main.data, main.indices, indptr), shape=(n_terms, main.shape[1]))
-        self._main = sp.hstack([main, delta], format="csr", dtype=np.float32)
-        self._main_rows = self.n
-        self._delta = []
-        self._dpost = {}
 
     def scores(self, terms: np.ndarray) -> np.ndarray | None:
         """Similarity of the query to every stored row (n,), ``None`` when the query has no known term."""
-        u, w = self._tf(terms)
+        u, w = self._weights(terms)
         if len(u) == 0 or self.n == 0:
             return None
         known = u < len(self._df)
@@ -126,30 +113,21 @@ class SparseChannel:
         if qn == 0.0:
             return np.zeros(self.n, np.float32)
         qv = (qw * idf) / np.float32(qn)
-        out = np.zeros(self.n, np.float32)
-        if self._main_rows:
-            inm = u < self._main.shape[0]
-            if inm.any():
-                out[: self._main_rows] = np.asarray(qv[inm] @ self._main[u[inm]]).ravel()
-        if self._dpost:
-            r_parts, w_parts = [], []
-            for t, qt in zip(u.tolist(), qv.tolist(), strict=True):  # the query's terms
-                post = self._dpost.get(t)
-                if post is not None:
-                    r_parts.append(np.asarray(post[0], np.int64))
-                    w_parts.append(np.asarray(post[1], np.float32) * np.float32(qt))
-            if r_parts:
-                out[self._main_rows :] += np.bincount(np.concatenate(r_parts) - self._main_rows,
-                                                      weights=np.concatenate(w_parts),
-                                                      minlength=self.n - self._main_rows).astype(np.float32)
-        return out
+        ts = u.tolist()
+        rows = np.concatenate([np.frombuffer(self._rows[t], np.int32) for t in ts])
+        vals = np.concatenate([np.frombuffer(self._tf[t], np.float32) for t in ts])
+        # the query's postings as a (query terms x rows) CSR matrix: one sparse vector-matrix product sums them
+        indptr = np.zeros(len(ts) + 1, np.int64)
+        np.cumsum(df, out=indptr[1:])
+        post = sp.csr_matrix((vals, rows, indptr), shape=(len(ts), self.n))
+        return np.asarray(qv @ post, np.float32).ravel()
 
 
 class DenseChannel:
     """Unit vectors; rows without a vector are zero. Exact numpy inner products up to ``exact_limit`` rows,
     then a faiss HNSW graph (inner product) over the rows, kept up to date incrementally."""
 
-    def __init__(self, dim: int, exact_limit: int = 20_000, hnsw_m: int = 16, ef_search: int = 96,
+    def __init__(self, dim: int, exact_limit: int = 8192, hnsw_m: int = 16, ef_search: int = 96,
                  centred: bool = False):
         self.dim = dim
         self.centred = centred  # scores are cosines of (x - mean) and (q - mean), mean over the valid rows
@@ -176,8 +154,8 @@ class DenseChannel:
 
     def add(self, v: np.ndarray | None) -> int:
         if self.n == len(self._x):
-            self._x = np.concatenate([self._x, np.zeros_like(self._x)])
-            self._valid = np.concatenate([self._valid, np.zeros_like(self._valid)])
+            self._grow(2 * len(self._x))
+        self._x[self.n] = 0.0
         if v is not None:
             v = np.asarray(v, np.float32).reshape(-1)
             if v.shape[0] != self.dim:
@@ -196,12 +174,8 @@ class DenseChannel:
         """Many rows at once (restore): one copy, one HNSW insertion batch."""
         need = self.n + len(vectors)
         if need > len(self._x):
-            cap = max(need, 2 * len(self._x))
-            x = np.zeros((cap, self.dim), np.float32)
-            x[: self.n] = self._x[: self.n]
-            valid = np.zeros(cap, bool)
-            valid[: self.n] = self._valid[: self.n]
-            self._x, self._valid = x, valid
+            self._grow(max(need, 2 * len(self._x)))
+        self._x[self.n : need] = 0.0
         for i, v in enumerate(vectors):
             if v is not None:
                 self._x[self.n + i] = np.asarray(v, np.float32).reshape(self.dim)
@@ -211,6 +185,15 @@ class DenseChannel:
         self.n = need
         if self._hnsw is not None or self.n > self.exact_limit:
             self._sync_hnsw()
+
+    def _grow(self, cap: int) -> None:
+        """Room for ``cap`` rows: the new rows are left unwritten (np.empty: pages become resident as rows are
+        added, not all at once), every row is written (zero or the vector) when it is added."""
+        x = np.empty((cap, self.dim), np.float32)
+        x[: self.n] = self._x[: self.n]
+        valid = np.zeros(cap, bool)
+        valid[: self.n] = self._valid[: self.n]
+        self._x, self._valid = x, valid
 
     def _sync_hnsw(self) -> None:
         if self._hnsw is None:
@@ -298,7 +281,7 @@ class RetrievalIndex:
 
     SPARSE = ("words", "layout")
 
-    def __init__(self, gradient_dim: int, weights: ChannelWeights | None = None, exact_limit: int = 20_000,
+    def __init__(self, gradient_dim: int, weights: ChannelWeights | None = None, exact_limit: int = 8192,
                  stats_sample: int = 1024, seed: int = 0, hog_dim: int | None = None):
         self.weights = weights or ChannelWeights()
         self.words = SparseChannel()
@@ -312,8 +295,7 @@ class RetrievalIndex:
         self._seq = np.zeros(1024, np.int64)
         self._rank = np.zeros(1024, np.int64)
         self._robot_codes: dict[str, int] = {}
-        self._robot_count: dict[int, int] = {}
-        self._by_rank: dict[tuple[int, int], int] = {}
+        self._by_rank: dict[int, array] = {}  # robot code -> its rows in rank order (int32)
         self._removed = np.zeros(1024, bool)
 
     def __len__(self) -> int:
@@ -349,10 +331,10 @@ class RetrievalIndex:
             self._seq = np.concatenate([self._seq, np.zeros_like(self._seq)])
             self._rank = np.concatenate([self._rank, np.zeros_like(self._rank)])
             self._removed = np.concatenate([self._removed, np.zeros_like(self._removed)])
-        rank = self._robot_count.get(code, 0)
-        self._robot_count[code] = rank + 1
+        ranks = self._by_rank.setdefault(code, array("i"))
+        rank = len(ranks)
         self._robot[row], self._seq[row], self._rank[row] = code, seq, rank
-        self._by_rank[(code, rank)] = row
+        ranks.append(row)
         self.n += 1
         return row
 
@@ -370,7 +352,8 @@ class RetrievalIndex:
         return self._rank[rows]
 
     def row_at(self, code: int, rank: int) -> int | None:
-        return self._by_rank.get((code, rank))
+        ranks = self._by_rank.get(code)
+        return ranks[rank] if ranks is not None and 0 <= rank < len(ranks) else None
 
     def allowed(self, robot_id: str | None, seq: int | None, window: int) -> np.ndarray:
         """Mask (n,) of rows that may be revisit candidates: not the same robot's last ``window`` frames."""
@@ -405,6 +388,60 @@ class RetrievalIndex:
             return 0.0, 1.0
         return float(v.mean()), float(v.std()) + 1e-6
 
+    @staticmethod
+    def _sparse_candidates(s: np.ndarray, allowed: np.ndarray, excluded: np.ndarray, n_allowed: int, k: int,
+                           shared: bool) -> tuple[np.ndarray, float, float]:
+        """The ``k`` allowed rows of highest score (all allowed rows when there are at most ``k``) and the mean /
+        standard deviation of the scores over the allowed rows (``shared``: over those that share a term with the
+        query). When the query's postings touched few rows only those are looked at (the others score 0, and a
+        row that shares no term is no candidate); otherwise the whole score vector is (the excluded rows' scores
+        are then set to -inf)."""
+        kk = min(k, n_allowed)
+        hit = np.flatnonzero(s)
+        if 8 * len(hit) < len(s):
+            hit = hit[allowed[hit]]
+            v = s[hit].astype(np.float64)
+            if kk == n_allowed:
+                top = np.flatnonzero(allowed)
+            elif len(hit) > kk:
+                top = hit[np.argpartition(-v, kk - 1)[:kk]]
+            else:
+                top = hit
+            if shared:
+                return top, *(RetrievalIndex._stats(v, np.ones(len(v), bool)))
+            total, sq = float(v.sum()), float(np.square(v).sum())
+        else:
+            if shared:
+                m, sd = RetrievalIndex._shared_stats(s, allowed)
+            else:
+                ex = s[excluded].astype(np.float64)
+                # float32 products summed without BLAS (no thread pool for one n-element dot)
+                total = float(s.sum(dtype=np.float64)) - float(ex.sum())
+                sq = float(np.einsum("i,i->", s, s)) - float(np.square(ex).sum())
+            s[excluded] = -np.inf
+            top = np.flatnonzero(allowed) if kk == n_allowed else np.argpartition(-s, kk - 1)[:kk]
+            if shared:
+                return top, m, sd
+        if n_allowed < 2:
+            return top, 0.0, 1.0
+        mean = total / n_allowed
+        return top, mean, float(np.sqrt(max(sq / n_allowed - mean * mean, 0.0))) + 1e-6
+
+    def _stats_pool(self, valid: np.ndarray) -> np.ndarray:
+        """The rows whose dense scores estimate the channel's mean / deviation: all valid rows up to
+        ``stats_sample``, else ``stats_sample`` of them drawn uniformly (without replacement up to 4x
+        ``stats_sample`` valid rows, beyond that with replacement: O(sample), not O(n))."""
+        n_valid = int(np.count_nonzero(valid))
+        if n_valid <= self.stats_sample:
+            return np.flatnonzero(valid)
+        if n_valid <= 4 * self.stats_sample or 4 * n_valid < len(valid):
+            return self._rng.choice(np.flatnonzero(valid), self.stats_sample, replace=False)
+        pool = np.zeros(0, np.int64)
+        while len(pool) < self.stats_sample:  # more than 1/4 of the rows are valid: a few rounds at most
+            draw = self._rng.integers(0, len(valid), 2 * self.stats_sample)
+            pool = np.concatenate([pool, draw[valid[draw]]])
+        return pool[: self.stats_sample]
+
     def _dense(self, name: str, ch: DenseChannel, qv: np.ndarray, allowed: np.ndarray, k: int, n_ex: int):
         """(top-k allowed rows, mean, std) of a dense channel: exact scores of every row below the channel's
         ``exact_limit``, else its HNSW graph and a sample of rows for the statistics."""
@@ -418,13 +455,11 @@ class RetrievalIndex:
             kk = min(k, int(valid.sum()))
             return np.argpartition(-s, kk - 1)[:kk], m, sd
         extra = 4 if ch.centred else 1  # the graph ranks uncentred cosines: rerank a wider set
-        top, _ = ch.top(qv, extra * k + n_ex)
+        top, _ = ch.top(qv, extra * k + min(n_ex, 512))  # room for excluded rows
         top = top[allowed[top]]
         if ch.centred and len(top):
             top = top[np.argsort(-ch.row_scores(qv, top), kind="stable")]
-        pool = np.flatnonzero(valid)
-        if len(pool) > self.stats_sample:
-            pool = self._rng.choice(pool, self.stats_sample, replace=False)
+        pool = self._stats_pool(valid)
         m, sd = self._stats(ch.row_scores(qv, pool), np.ones(len(pool), bool))
         return top[:k], m, sd
 
@@ -447,11 +482,8 @@ class RetrievalIndex:
             s = ch.scores(terms)
             if s is None:
                 continue
-            m, sd = self._shared_stats(s, allowed) if w.sparse_stats == "shared" else \
-                self._stats(s, allowed, excluded)
-            s[excluded] = -np.inf
-            kk = min(k, n_allowed)
-            cand.append(np.argpartition(-s, kk - 1)[:kk])
+            top, m, sd = self._sparse_candidates(s, allowed, excluded, n_allowed, k, w.sparse_stats == "shared")
+            cand.append(top)
             per[name] = (s, m, sd, weight)
         dense = {"gradient": (self.gradient, q.gradient, w.gradient)}
         if self.hog is not None:

@@ -77,12 +77,15 @@ def _tfidf_oracle(docs: list[np.ndarray], q: np.ndarray) -> np.ndarray:
 
 
 @settings(max_examples=25, deadline=None)
-@given(st.integers(1, 60), st.integers(0, 2**31 - 1), st.sampled_from([1, 4, 512]))
-def test_sparse_channel_matches_dense_tfidf_oracle(n_docs, seed, merge_every):
+@given(st.integers(1, 60), st.integers(0, 2**31 - 1), st.sampled_from([0, 1, 7]))
+def test_sparse_channel_matches_dense_tfidf_oracle(n_docs, seed, bulk):
+    """Incremental adds, one bulk add, or a bulk add followed by incremental ones: the dense numpy tf-idf."""
     rng = np.random.default_rng(seed)
     docs = [rng.integers(0, 80, rng.integers(0, 30)) for _ in range(n_docs)]
-    ch = SparseChannel(merge_every=merge_every)
-    for d in docs:
+    ch = SparseChannel()
+    if bulk:
+        ch.bulk_add(docs[: max(1, n_docs // bulk)])
+    for d in docs[max(1, n_docs // bulk) if bulk else 0 :]:
         ch.add(d)
     q = rng.integers(0, 100, 25)
     got = ch.scores(q)
@@ -109,6 +112,45 @@ def test_dense_channel_exact_and_hnsw_agree_with_numpy():
     np.testing.assert_allclose(exact.row_scores(q, top), x[top] @ q, rtol=1e-5)
     top_a, none = approx.top(q, 10)
     assert none is None and top_a[0] == want[0] and len(set(top_a.tolist()) & set(want.tolist())) >= 8
+    np.testing.assert_allclose(approx.row_scores(q, top_a), x[top_a] @ q, rtol=1e-5)  # graph: same vectors
+    bulk = DenseChannel(16, exact_limit=100)
+    bulk.bulk_add([None, *x[:50]])
+    bulk.bulk_add(list(x[50:200]))  # crosses the limit: the graph is built from the flat vectors
+    assert bulk.n == 201 and not bulk.valid[0] and bulk.valid[1:].all()
+    np.testing.assert_allclose(bulk.row_scores(q, np.arange(201)), np.concatenate([[0.0], x[:200] @ q]),
+                               rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("n_terms", [20, 3])  # many rows touched (whole-vector path) / few (touched rows only)
+def test_index_query_against_a_brute_force_fusion(n_terms):
+    """RetrievalIndex.query against the plain computation: every row scored by every channel, z-scores over the
+    allowed rows, the top k of each channel (a row sharing no query term is no candidate of a sparse channel)."""
+    rng = np.random.default_rng(5)
+    idx = RetrievalIndex(8, ChannelWeights(1.0, 2.0, 0.5))
+    docs, lay = [rng.integers(0, 2000, 30) for _ in range(300)], [rng.integers(0, 600, 12) for _ in range(300)]
+    g = rng.normal(size=(300, 8)).astype(np.float32)
+    g /= np.linalg.norm(g, axis=1, keepdims=True)
+    for i in range(300):
+        idx.add("a" if i < 250 else "b", i, Query(docs[i], g[i], lay[i]))
+    q = Query(docs[40][:n_terms], g[40], lay[40][:n_terms])
+    ok = idx.allowed("a", 249, window=20)
+    got = idx.query(q, ok, k=10)
+    per, thr = {}, {}
+    for name, ch, terms, wt in (("words", idx.words, q.words, 1.0), ("layout", idx.layout, q.layout, 0.5)):
+        s = ch.scores(terms).astype(np.float64)
+        v = s[ok]
+        per[name] = (s, v.mean(), v.std() + 1e-6, wt)
+        thr[name] = max(np.sort(v)[-10], 1e-12)
+    gs = (g @ g[40]).astype(np.float64)
+    per["gradient"] = (gs, gs[ok].mean(), gs[ok].std() + 1e-6, 2.0)
+    thr["gradient"] = np.sort(gs[ok])[-10]
+    top = {n: ok & (per[n][0] >= thr[n] - 1e-6) for n in per}  # ties at the k-th score may go either way
+    sure = {n: ok & (per[n][0] > thr[n] + 1e-6) for n in per}
+    got_rows = got.rows
+    assert all(any(top[n][r] for n in per) for r in got_rows)
+    assert set(np.flatnonzero(np.logical_or.reduce(list(sure.values())))) <= set(got_rows.tolist())
+    fused = sum(wt * (s[got_rows] - m) / sd for s, m, sd, wt in per.values())
+    np.testing.assert_allclose(got.fused, fused, rtol=1e-4, atol=1e-4)
 
 
 def test_index_excludes_recent_window_of_same_robot_and_removed_rows():
