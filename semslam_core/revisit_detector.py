@@ -44,8 +44,8 @@ class RevisitConfig:
     retrieve_k: int = 20  # candidates per channel
     verify_top: int = 8  # candidates that get the geometric check
     semantic_weight: float = 0.0  # evidence from the FIS similarity: w * max(s - 5, 0) / 3.31
-    cache_size: int = 4096  # keyframes whose keypoints / descriptors stay in memory
-    exact_limit: int = 20_000  # dense channel: exact up to this many rows, then HNSW
+    cache_size: int = 512  # keyframes whose keypoints / descriptors stay in memory (~15 KB each; misses: loader)
+    exact_limit: int = 8192  # dense channel: exact up to this many rows, then HNSW
     # a frame whose gradient grid matches the robot's previous frame above this cosine adds no evidence (the robot
     # stands still: rehearsal, as RTAB-Map merges such frames); > 1 disables
     stationary_similarity: float = 0.98
@@ -71,6 +71,19 @@ class Candidate:
     fused: float  # fused retrieval z-score
     inliers: int
     semantic: float | None = None
+
+
+@dataclass
+class Retrieval:
+    """Retrieved candidates of one query on their way through verification (``RevisitDetector.retrieve``)."""
+
+    rows: np.ndarray  # index rows, best fused score first
+    fused: np.ndarray  # fused retrieval z-score per row
+    keys: list[int]  # keys of the rows to verify (the first ones)
+    stored: list  # their cached (features, words, descriptor), None: not cached (verify loads it)
+    inliers: np.ndarray | None = None
+    semantic: np.ndarray | None = None
+    loaded: list[int] = field(default_factory=list)  # positions in keys that verify loaded
 
 
 @dataclass
@@ -142,18 +155,6 @@ class RevisitDetector:
         while len(self._cache) > self.config.cache_size:
             self._cache.popitem(last=False)
 
-    def _stored(self, key: int) -> tuple[Features, np.ndarray, SemanticDescriptor | None] | None:
-        hit = self._cache.get(key)
-        if hit is not None:
-            self._cache.move_to_end(key)
-            return hit
-        if self.loader is None:
-            return None
-        got = self.loader(key)
-        if got is not None:
-            self._remember(key, *got)
-        return got
-
     def forget(self, key: int) -> None:
         """The stored frame ``key`` is gone: never a candidate again."""
         row = self._row_of.get(int(key))
@@ -164,17 +165,37 @@ class RevisitDetector:
     def row_of(self, key: int) -> int | None:
         return self._row_of.get(key)
 
-    # ---- scoring
-    def _score(self, vectors: KeyframeVectors, allowed: np.ndarray, extra_rows: np.ndarray | None,
-               verify_top: int | None = None, weights: ChannelWeights | None = None):
+    # ---- scoring: retrieve (shared state) -> verify (pure, no lock needed) -> decide (shared state)
+    def retrieve(self, vectors: KeyframeVectors, allowed: np.ndarray, extra_rows: np.ndarray | None = None,
+                 verify_top: int | None = None, weights: ChannelWeights | None = None) -> Retrieval:
+        """Fused retrieval candidates (``weights``: instead of the index's own) and, for the ``verify_top`` best,
+        the stored keypoints the cache holds (the others are loaded by ``verify``). Reads the index and the
+        cache: callers serialise it with adds."""
         c = self.config
         verify_top = c.verify_top if verify_top is None else min(int(verify_top), c.verify_top)
         got = self.index.query(vectors.query(), allowed, k=c.retrieve_k, extra_rows=extra_rows, weights=weights)
-        rows, fused = got.rows, got.fused.astype(np.float64)
-        inl = np.zeros(len(rows), np.int64)
-        sem = np.full(len(rows), np.nan)
-        for i in range(min(verify_top, len(rows))):  # a handful of candidates per frame, not the stored places
-            stored = self._stored(self.keys[int(rows[i])])
+        keys = [self.keys[int(r)] for r in got.rows[:verify_top]]
+        stored = []
+        for key in keys:
+            hit = self._cache.get(key)
+            if hit is not None:
+                self._cache.move_to_end(key)
+            stored.append(hit)
+        return Retrieval(got.rows, got.fused.astype(np.float64), keys, stored)
+
+    def verify(self, vectors: KeyframeVectors, r: Retrieval) -> None:
+        """Geometric (and, when it weighs in, semantic) check of the retrieved candidates into ``r.inliers`` /
+        ``r.semantic``; loads the keypoints the cache lacked through ``loader``. Touches no shared state of the
+        detector: may run outside the caller's lock."""
+        c = self.config
+        r.inliers = inl = np.zeros(len(r.rows), np.int64)
+        r.semantic = sem = np.full(len(r.rows), np.nan)
+        for i, key in enumerate(r.keys):  # a handful of candidates per frame, not the stored places
+            stored = r.stored[i]
+            if stored is None and self.loader is not None:
+                stored = r.stored[i] = self.loader(key)
+                if stored is not None:
+                    r.loaded.append(i)
             if stored is None:
                 continue
             feats, words, desc = stored
@@ -182,20 +203,35 @@ class RevisitDetector:
                 inl[i] = self.verifier.inliers(vectors.features, feats, vectors.words, words)
             if c.semantic_weight > 0 and vectors.descriptor is not None and desc is not None:
                 sem[i] = semantic_similarity(desc, vectors.descriptor, self.fis)  # only when it weighs in
-        e = evidence(fused, inl, c.filter)
-        if c.semantic_weight > 0:
-            e = e + c.semantic_weight * np.nan_to_num(np.maximum(sem - 5.0, 0.0) / 3.31)
-        return rows, fused, inl, sem, e
 
-    def detect(self, robot_id: str, seq: int, vectors: KeyframeVectors, k: int = 5) -> Detection:
-        """Candidates for a new frame of ``robot_id`` (its last ``recent_window`` frames excluded); advances the
-        robot's temporal filter. Does not add the frame to the index (``add`` does)."""
+    def _evidence(self, r: Retrieval) -> np.ndarray:
+        c = self.config
+        if r.inliers is None:  # not verified
+            r.inliers, r.semantic = np.zeros(len(r.rows), np.int64), np.full(len(r.rows), np.nan)
+        for i in r.loaded:  # remembered under the caller's lock (the cache is shared)
+            self._remember(r.keys[i], *r.stored[i])
+        r.loaded = []
+        e = evidence(r.fused, r.inliers, c.filter)
+        if c.semantic_weight > 0:
+            e = e + c.semantic_weight * np.nan_to_num(np.maximum(r.semantic - 5.0, 0.0) / 3.31)
+        return e
+
+    def begin_detect(self, robot_id: str, seq: int, vectors: KeyframeVectors) -> Retrieval:
+        """``detect`` in three steps for callers that verify outside their lock: ``begin_detect`` (lock held),
+        ``verify`` (no lock), ``finish_detect`` (lock held). One robot's frames must not interleave."""
         c = self.config
         filt = self._filters.setdefault(robot_id, TemporalFilter(c.filter))
         allowed = self.index.allowed(robot_id, seq, c.recent_window)
         extra = [self.index.row_at(code, rank) for code, rank in filt.predicted()]
         extra_rows = np.array([r for r in extra if r is not None], np.int64)
-        rows, fused, inl, sem, e = self._score(vectors, allowed, extra_rows)
+        return self.retrieve(vectors, allowed, extra_rows)
+
+    def finish_detect(self, robot_id: str, seq: int, vectors: KeyframeVectors, r: Retrieval,
+                      k: int = 5) -> Detection:
+        c = self.config
+        filt = self._filters.setdefault(robot_id, TemporalFilter(c.filter))
+        rows, fused = r.rows, r.fused
+        e = self._evidence(r)
         last = self._last_gradient.get(robot_id)
         self._last_gradient[robot_id] = vectors.gradient
         if last is not None and vectors.gradient is not None and \
@@ -205,19 +241,36 @@ class RevisitDetector:
             filt.reset()
             return Detection([], None)
         h = filt.update(rows, self.index.robot_of(rows), self.index.rank_of(rows), self.index.seq_of(rows), e, seq)
-        return self._pack(rows, h, fused, inl, sem, k)
+        return self._pack(rows, h, fused, r.inliers, r.semantic, k)
+
+    def detect(self, robot_id: str, seq: int, vectors: KeyframeVectors, k: int = 5) -> Detection:
+        """Candidates for a new frame of ``robot_id`` (its last ``recent_window`` frames excluded); advances the
+        robot's temporal filter. Does not add the frame to the index (``add`` does)."""
+        r = self.begin_detect(robot_id, seq, vectors)
+        self.verify(vectors, r)
+        return self.finish_detect(robot_id, seq, vectors, r, k)
 
     def rank(self, vectors: KeyframeVectors, k: int = 5, exclude_key: int | None = None,
              verify_top: int | None = None) -> Detection:
         """Read-only ranking (lookup): instantaneous evidence, no temporal filter, nothing learned or stored.
         ``verify_top`` (at most the configured one): fewer geometric checks for a cheaper answer."""
+        r = self.begin_rank(vectors, exclude_key, verify_top)
+        self.verify(vectors, r)
+        return self.finish_rank(r, k)
+
+    def begin_rank(self, vectors: KeyframeVectors, exclude_key: int | None = None,
+                   verify_top: int | None = None) -> Retrieval:
+        """``rank`` in three steps like ``detect``: ``begin_rank`` / ``verify`` / ``finish_rank``."""
         allowed = self.index.allowed(None, None, 0)
         if exclude_key is not None and exclude_key in self._row_of:
             allowed[self._row_of[exclude_key]] = False
-        rows, fused, inl, sem, e = self._score(vectors, allowed, None, verify_top, self.config.lookup_weights)
-        if len(rows) == 0:
+        return self.retrieve(vectors, allowed, None, verify_top, self.config.lookup_weights)
+
+    def finish_rank(self, r: Retrieval, k: int = 5) -> Detection:
+        e = self._evidence(r)
+        if len(r.rows) == 0:
             return Detection([], None)
-        return self._pack(rows, e, fused, inl, sem, k)
+        return self._pack(r.rows, e, r.fused, r.inliers, r.semantic, k)
 
     def localize(self, robot_id: str, seq: int, vectors: KeyframeVectors, k: int = 5) -> Detection:
         """A robot's frame against the saved map (localization mode): every stored keyframe is a candidate (the
@@ -229,12 +282,15 @@ class RevisitDetector:
         allowed = self.index.allowed(None, None, 0)
         extra = [self.index.row_at(code, rank) for code, rank in filt.predicted()]
         extra_rows = np.array([r for r in extra if r is not None], np.int64)
-        rows, fused, inl, sem, e = self._score(vectors, allowed, extra_rows, None, c.lookup_weights)
+        r = self.retrieve(vectors, allowed, extra_rows, None, c.lookup_weights)
+        self.verify(vectors, r)
+        e = self._evidence(r)
+        rows = r.rows
         if len(rows) == 0:
             filt.reset()
             return Detection([], None)
         h = filt.update(rows, self.index.robot_of(rows), self.index.rank_of(rows), self.index.seq_of(rows), e, seq)
-        return self._pack(rows, h, fused, inl, sem, k)
+        return self._pack(rows, h, r.fused, r.inliers, r.semantic, k)
 
     def _pack(self, rows, h, fused, inl, sem, k) -> Detection:
         order = np.argsort(-h, kind="stable")[:k]

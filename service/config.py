@@ -81,7 +81,8 @@ class RevisitSettings(_Section):
     semantic_weight: float = Field(0.0, ge=0.0, description="evidence weight of the thesis FIS similarity")
     ransac_threshold: float = Field(1.0, gt=0.0, description="RANSAC reprojection threshold (original pixels)")
     geometric_model: str = Field("fundamental", pattern="^(fundamental|homography)$")
-    cache_size: int = Field(4096, ge=16, description="keyframes whose keypoints stay in memory")
+    cache_size: int = Field(512, ge=16, description="keyframes whose keypoints stay in memory (~15 KB each, the "
+                            "others are read from the database when they are verified)")
     stationary_similarity: float = Field(0.98, gt=0.0, description="gradient-grid cosine to the robot's previous "
                                          "frame above which a frame adds no revisit evidence (standing still)")
     thumbnail_width: int = Field(160, ge=0, le=1024, description="stored JPEG thumbnail width (0: none)")

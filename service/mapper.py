@@ -22,8 +22,10 @@ Per frame (one storage transaction):
 On start the ART network, patch memory, visual vocabulary and retrieval index are restored from the store, and
 each robot's current place / reference frame from its robot state, so a restart continues the same map.
 One ART network and one map are shared by all robots; each robot has its own resolver, current place and
-temporal filter. Thread-safe: one internal lock around the shared state (ART network, vocabulary, index, robots,
-writes); what depends on the frame alone (patch signatures, ORB, gradient grid, thumbnail) is computed before it.
+temporal filter. Thread-safe: a robot's frames are processed one at a time; one internal lock guards the shared
+state (ART network, vocabulary, index, memories, robots) and is held only for the steps on it: what depends on
+the frame alone (patch signatures, ORB, gradient grid, thumbnail) is computed before it, the geometric
+verification of the retrieved candidates and the database write (in decision order) run outside it.
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ import json
 import logging
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -144,6 +146,37 @@ class _Prepared:
 
 
 @dataclass
+class _Plan:
+    """One frame between its map decision (mapper lock), its database write (no lock) and its index update."""
+
+    robot_id: str
+    rob: _Robot
+    seq: int
+    stamp: float
+    source: str | None
+    desc: FrameDescription
+    decision: object  # ResolverDecision
+    vectors: KeyframeVectors
+    revisit: RevisitMatch | None
+    candidates: list[Candidate]
+    new_place: bool
+    place_id: int
+    prev_place: int | None
+    edge: tuple[int, int, str, float | None] | None
+    kind: str
+    keep: bool
+    thumbnail: bytes | None
+    patches: list  # (category, PatchRecord) whose best-fit patch changed
+    art_state: dict
+    vocabulary_state: dict | None
+    ticket: int
+    words: dict[str, float] | None = None  # the frame's place words (added to its place with the write)
+    frame_id: int | None = None
+    pruned: list[int] = field(default_factory=list)
+    written: bool = False
+
+
+@dataclass
 class _Robot:
     resolver: object  # semslam_core.location_resolver.LocationResolver
     place_id: int | None = None
@@ -195,6 +228,10 @@ class Mapper:
         self.settings = settings
         self.owner = owner
         self._lock = threading.RLock()
+        self._robot_locks: dict[str, threading.Lock] = {}
+        self._ticket = 0  # map decisions taken (mapper lock) ...
+        self._written = 0  # ... and written to the database, in that order
+        self._write_turn = threading.Condition()
         self._local = threading.local()  # one FeatureExtractor (OpenCV ORB object) per thread
         self.core = core_config(settings)
         self.rcfg = revisit_config(settings)
@@ -338,62 +375,124 @@ class Mapper:
                       source: str | None = None, pose: tuple[float, float, float, float] | None = None
                       ) -> FrameOutcome:
         """One frame of ``robot_id`` through description, resolver, revisit detection and storage (a robot in
+<<<<<<< HEAD
         localization mode, ``daemon.mode`` / ``daemon.localize_robots``: ``localize`` instead). ``pose`` (x, y, z,
         yaw of the robot when the frame was taken) is stored with the frame when it is kept."""
         from storage import FrameRecord
+=======
+        localization mode, ``daemon.mode`` / ``daemon.localize_robots``: ``localize`` instead).
+>>>>>>> 2d0873d (mapper: the lock only for shared state. A robot's frames one at a time (per-robot lock); the mapper lock for ART + words + index query, then filter + map decision + memories + state snapshots, then the index add; geometric verification (RevisitDetector.begin_detect / verify / finish_detect, candidates' keypoints loaded outside the lock) and the database write (in decision order: a ticket, so the stored ART state never goes back) outside it; lookups verify outside the lock too. revisit.cache_size 4096 -> 512 (~15 KB per cached keyframe; the others are read when verified). Test: two robots from two threads keep the map, index, ART state and vocabulary consistent. Single-threaded results unchanged: corridor 0.748/0.306/0.648, nordland-600 0.923/0.537/0.826)
 
+        Frames of one robot are processed one at a time (a per-robot lock: its resolver, filter and place);
+        frames of different robots overlap: the mapper lock is held only for the steps on shared state
+        (ART learning + index query; filter + map decision + memories; index add), not for the frame-only work
+        before it, the geometric verification of the candidates, or the database write. Database writes keep
+        the order of the decisions (a ticket), so the stored ART state never goes back in time."""
         if self.localizes(robot_id):
             return self.localize(robot_id, image, seq, stamp)
 
-        t_in = time.perf_counter()
+        clock = time.perf_counter
+        t_in = clock()
         prep = self._prepare(image, thumbnail=True, words=True)
-        image = prep.image
-        patches = patch_view(to_bgr_uint8(image), self.core.grid)
-        t_wait = time.perf_counter()
+        patches = patch_view(to_bgr_uint8(prep.image), self.core.grid)
+        t = clock()
+        with self._robot_lock(robot_id):
+            wait, t0 = clock() - t, clock()
+            with self._lock:
+                t1 = clock()
+                desc = self._describe(prep.signatures, learn=True)
+                t2 = clock()
+                rob = self._robot(robot_id)
+                decision = rob.resolver.update(desc.descriptor, desc.signatures)
+                vectors = self.detector.vectors(prep.features, prep.gradient, desc.category_grid, desc.descriptor,
+                                                learn=True, nearest=prep.nearest, hog=prep.hog)
+                t3 = clock()
+                ret = self.detector.begin_detect(robot_id, seq, vectors) if self.settings.revisit.enabled else None
+            if ret is not None:
+                self.detector.verify(vectors, ret)  # outside the lock: pure work on the candidates' keypoints
+            t4 = clock()
+            with self._lock:
+                t5 = clock()
+                det = self.detector.finish_detect(robot_id, seq, vectors, ret, k=5) if ret is not None else None
+                plan = self._plan(robot_id, rob, seq, stamp, source, desc, decision, vectors, det, prep, patches)
+                t6 = clock()
+            self._write(plan)  # the database: outside the mapper lock, in decision order
+            t7 = clock()
+            with self._lock:
+                t8 = clock()
+                self._apply(plan)
+                t9 = clock()
+        wait += (t1 - t0) + (t5 - t4) + (t8 - t7)
+        timings = dict(desc.timings_ms)
+        # "total": this frame's wall time in the mapper, entry to return (lock waits included, shown as "wait")
+        timings.update({"prepare": prep.ms, "wait": wait * 1e3, "describe": (t2 - t1) * 1e3,
+                        "vectors": (t3 - t2) * 1e3, "revisit": ((t4 - t3) + (t6 - t5)) * 1e3,
+                        "store": ((t7 - t6) + (t9 - t8)) * 1e3, "total": (clock() - t_in) * 1e3})
+        timings["words"] = prep.words_ms  # part of "prepare"
+        return FrameOutcome(robot_id, int(seq), float(stamp), int(plan.place_id), plan.new_place,
+                            float(decision.similarity), plan.frame_id, plan.revisit, plan.candidates, timings,
+                            plan.kind if plan.frame_id is not None else None)
+
+    def _robot_lock(self, robot_id: str) -> threading.Lock:
         with self._lock:
-            t0 = time.perf_counter()
-            desc = self._describe(prep.signatures, learn=True)
-            t1 = time.perf_counter()
-            rob = self._robot(robot_id)
-            decision = rob.resolver.update(desc.descriptor, desc.signatures)
-            vectors = self.detector.vectors(prep.features, prep.gradient, desc.category_grid, desc.descriptor,
-                                            learn=True, nearest=prep.nearest, hog=prep.hog)
-            t2 = time.perf_counter()
-            det = self.detector.detect(robot_id, seq, vectors, k=5) if self.settings.revisit.enabled else None
-            t3 = time.perf_counter()
-            candidates = [Candidate(c.key, self._place_of.get(c.key, -1), c.score) for c in (det.candidates if det
-                                                                                            else [])]
-            revisit = None
-            if det is not None and det.revisit is not None and det.revisit.key in self._place_of:
-                m = det.revisit
-                revisit = RevisitMatch(self._place_of[m.key], m.key, m.score)
-            rob.frames += 1
-            new_place = False
-            edge: tuple[int, int, str, float | None] | None = None
-            prev_place = rob.place_id
-            if revisit is not None:
-                place_id = revisit.place_id
-                if prev_place is not None and prev_place != place_id:
-                    kind = "traversal" if rob.on_route else "revisit"
-                    edge = (prev_place, place_id, kind, revisit.score)
-                kind_frame = "revisit"
-            elif decision.new_place or prev_place is None:
-                new_place = True
-                place_id = -1  # assigned below
-                kind_frame = "place"
-            else:
-                place_id = prev_place
-                kind_frame = "sampled"
-            keep = kind_frame != "sampled" or (self.sample_every > 0 and rob.frames % self.sample_every == 0)
-            frame_id = None
+            lk = self._robot_locks.get(robot_id)
+            if lk is None:
+                lk = self._robot_locks[robot_id] = threading.Lock()
+            return lk
+
+    def _plan(self, robot_id, rob, seq, stamp, source, desc, decision, vectors, det, prep, patches) -> _Plan:
+        """The map decision for one frame (mapper lock held): revisit / new place / same place, whether it is kept,
+        the patch-memory update and snapshots of the shared state the database write needs."""
+        candidates = [Candidate(c.key, self._place_of.get(c.key, -1), c.score)
+                      for c in (det.candidates if det else [])]
+        revisit = None
+        if det is not None and det.revisit is not None and det.revisit.key in self._place_of:
+            m = det.revisit
+            revisit = RevisitMatch(self._place_of[m.key], m.key, m.score)
+        rob.frames += 1
+        new_place = False
+        edge: tuple[int, int, str, float | None] | None = None
+        prev_place = rob.place_id
+        if revisit is not None:
+            place_id = revisit.place_id
+            if prev_place is not None and prev_place != place_id:
+                edge = (prev_place, place_id, "traversal" if rob.on_route else "revisit", revisit.score)
+            kind = "revisit"
+        elif decision.new_place or prev_place is None:
+            new_place, place_id, kind = True, -1, "place"  # the id comes with the write
+        else:
+            place_id, kind = prev_place, "sampled"
+        keep = kind != "sampled" or (self.sample_every > 0 and rob.frames % self.sample_every == 0)
+        # patch memory (shared): updated now; the pixels of the changed categories are written with the frame
+        changed = self.memory.update(desc.category_grid, desc.signatures, patches, None, used=desc.used_categories)
+        patches_out = [(cat, self.memory.best(cat)) for cat in changed]
+        voc = None
+        if len(self.detector.vocabulary) != self._voc_saved:
+            voc = self.detector.vocabulary.to_state()
+            self._voc_saved = len(self.detector.vocabulary)
+        plan = _Plan(robot_id, rob, int(seq), float(stamp), source, desc, decision, vectors, revisit, candidates,
+                     new_place, place_id, prev_place, edge, kind, keep, prep.thumbnail, patches_out,
+                     self.pipeline.art.to_state(), voc, self._ticket + 1, prep.words)
+        self._ticket += 1  # last: a ticket taken is always written (or given up) by _write
+        return plan
+
+    def _write(self, p: _Plan) -> None:
+        """One frame's database transaction (no mapper lock; writes in ticket order)."""
+        from storage import FrameRecord
+
+        with self._write_turn:
+            while self._written != p.ticket - 1:
+                self._write_turn.wait()
+        try:
             with self.store.write() as w:
-                if rob.session_id is None:
-                    rob.session_id = w.begin_session(robot_id, stamp)
-                if new_place:
-                    place_id = w.add_place(robot_id, stamp)
-                    if prev_place is not None:
-                        edge = (prev_place, place_id, "traversal", None)
+                if p.rob.session_id is None:
+                    p.rob.session_id = w.begin_session(p.robot_id, p.stamp)
+                if p.new_place:
+                    p.place_id = w.add_place(p.robot_id, p.stamp)
+                    if p.prev_place is not None:
+                        p.edge = (p.prev_place, p.place_id, "traversal", None)
                 else:
+<<<<<<< HEAD
                     w.touch_place(place_id, stamp, robot_id=robot_id, visit=(revisit is not None
                                                                             and place_id != prev_place))
                 if prep.words is not None:
@@ -414,42 +513,66 @@ class Mapper:
                                              used=desc.used_categories)
                 for cat in changed:
                     r = self.memory.best(cat)
+=======
+                    w.touch_place(p.place_id, p.stamp, robot_id=p.robot_id,
+                                  visit=(p.revisit is not None and p.place_id != p.prev_place))
+                if p.words is not None:
+                    w.add_place_words(p.place_id, p.words)
+                if p.keep:
+                    d = p.desc
+                    rec = FrameRecord(robot_id=p.robot_id, seq=p.seq, stamp=p.stamp, place_id=p.place_id,
+                                      session_id=p.rob.session_id, kind=p.kind, category_grid=d.category_grid,
+                                      descriptor=d.descriptor.to_dict(),
+                                      vectors=self._vectors_bytes(p.robot_id, p.seq, p.vectors),
+                                      thumbnail=p.thumbnail, similarity=float(p.decision.similarity),
+                                      source=p.source)
+                    p.frame_id = w.add_frame(rec)
+                    if p.new_place:
+                        w.set_reference_frame(p.place_id, p.frame_id)
+                if p.edge is not None:
+                    w.add_edge(p.edge[0], p.edge[1], p.edge[2], score=p.edge[3], robot_id=p.robot_id, stamp=p.stamp)
+                for cat, r in p.patches:
+>>>>>>> 2d0873d (mapper: the lock only for shared state. A robot's frames one at a time (per-robot lock); the mapper lock for ART + words + index query, then filter + map decision + memories + state snapshots, then the index add; geometric verification (RevisitDetector.begin_detect / verify / finish_detect, candidates' keypoints loaded outside the lock) and the database write (in decision order: a ticket, so the stored ART state never goes back) outside it; lookups verify outside the lock too. revisit.cache_size 4096 -> 512 (~15 KB per cached keyframe; the others are read when verified). Test: two robots from two threads keep the map, index, ART state and vocabulary consistent. Single-threaded results unchanged: corridor 0.748/0.306/0.648, nordland-600 0.923/0.537/0.826)
                     ok, png = cv2.imencode(".png", r.pixels)
                     if ok:
                         w.upsert_patch(cat, r.signature, png.tobytes(), distance=r.distance,
-                                       source_frame_id=frame_id, source=source, owner=self.owner)
-                w.save_art_state(self.pipeline.art.to_state(), owner=self.owner)
-                if len(self.detector.vocabulary) != self._voc_saved:
-                    w.save_art_state(self.detector.vocabulary.to_state(), owner=self.owner + VOCABULARY_SUFFIX)
-            self._voc_saved = len(self.detector.vocabulary)
-            for fid in getattr(w, "pruned", []) or []:
-                self.detector.forget(fid)
-                self._place_of.pop(fid, None)
-            if frame_id is not None:
-                self.detector.add(robot_id, seq, frame_id, vectors)
-                self._place_of[frame_id] = place_id
-                self.stats["keyframes"] += 1
-            if new_place:
-                self.stats["places"] += 1
-                if frame_id is not None:
-                    self._descriptors[place_id] = desc.descriptor
-            if revisit is not None:
-                self.stats["revisits"] += 1
-                if place_id != prev_place:
-                    rob.resolver.reset(self._reference_descriptor(place_id) or desc.descriptor, desc.signatures)
-            rob.on_route = revisit is not None
-            rob.place_id = place_id
-            rob.last_seq = seq
-            self.stats["frames"] += 1
-            t4 = time.perf_counter()
-        timings = dict(desc.timings_ms)
-        # "total": this frame's wall time in the mapper, entry to return (lock wait included, shown as "wait")
-        timings.update({"prepare": prep.ms, "wait": (t0 - t_wait) * 1e3, "describe": (t1 - t0) * 1e3,
-                        "vectors": (t2 - t1) * 1e3, "revisit": (t3 - t2) * 1e3, "store": (t4 - t3) * 1e3,
-                        "total": (time.perf_counter() - t_in) * 1e3})
-        timings["words"] = prep.words_ms  # part of "prepare"
-        return FrameOutcome(robot_id, int(seq), float(stamp), int(place_id), new_place, float(decision.similarity),
-                            frame_id, revisit, candidates, timings, kind_frame if frame_id is not None else None)
+                                       source_frame_id=p.frame_id, source=p.source, owner=self.owner)
+                w.save_art_state(p.art_state, owner=self.owner)
+                if p.vocabulary_state is not None:
+                    w.save_art_state(p.vocabulary_state, owner=self.owner + VOCABULARY_SUFFIX)
+            p.pruned = list(getattr(w, "pruned", []) or [])
+            p.written = True
+        except BaseException:
+            if p.vocabulary_state is not None:
+                self._voc_saved = -1  # not stored: the next frame saves the vocabulary again
+            raise
+        finally:
+            with self._write_turn:
+                self._written = p.ticket
+                self._write_turn.notify_all()
+
+    def _apply(self, p: _Plan) -> None:
+        """After the write (mapper lock held): the index, the robot's place and the counters."""
+        rob = p.rob
+        for fid in p.pruned:
+            self.detector.forget(fid)
+            self._place_of.pop(fid, None)
+        if p.frame_id is not None:
+            self.detector.add(p.robot_id, p.seq, p.frame_id, p.vectors)
+            self._place_of[p.frame_id] = p.place_id
+            self.stats["keyframes"] += 1
+        if p.new_place:
+            self.stats["places"] += 1
+            if p.frame_id is not None:
+                self._descriptors[p.place_id] = p.desc.descriptor
+        if p.revisit is not None:
+            self.stats["revisits"] += 1
+            if p.place_id != p.prev_place:
+                rob.resolver.reset(self._reference_descriptor(p.place_id) or p.desc.descriptor, p.desc.signatures)
+        rob.on_route = p.revisit is not None
+        rob.place_id = p.place_id
+        rob.last_seq = p.seq
+        self.stats["frames"] += 1
 
     def _vectors_bytes(self, robot_id: str, seq: int, v: KeyframeVectors) -> dict[str, bytes]:
         out = {CH_META: json.dumps({"robot": robot_id, "seq": int(seq)}).encode(),
@@ -493,7 +616,10 @@ class Mapper:
                                                 learn=False, nearest=prep.nearest, hog=prep.hog)
                 exclude = None
             # the geometric check only for the k candidates asked for (the fused retrieval order decides the rest)
-            det = self.detector.rank(vectors, k=k, exclude_key=exclude, verify_top=max(int(k), 1))
+            ret = self.detector.begin_rank(vectors, exclude_key=exclude, verify_top=max(int(k), 1))
+        self.detector.verify(vectors, ret)  # outside the lock
+        with self._lock:
+            det = self.detector.finish_rank(ret, k=k)
             thr = self.rcfg.filter.threshold
             return [LookupCandidate(self._place_of.get(c.key, -1), c.key, c.score, c.score >= thr)
                     for c in det.candidates]

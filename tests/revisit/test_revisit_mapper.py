@@ -132,6 +132,46 @@ def test_lookup_from_other_threads_while_mapping():
     mapper.close()
 
 
+def test_two_robots_in_parallel_threads_keep_the_map_consistent(tmp_path):
+    """Two robots' frames through process_frame from two threads at once (verification and database writes
+    overlap): every frame stored once, each robot's frames in its own order, the index holding exactly the
+    stored frames, and the stored ART state / vocabulary equal to the mapper's (writes in decision order)."""
+    import threading
+
+    frames, _ = two_traversals(N)
+    store = open_map_store(f"sqlite:///{tmp_path / 'map.db'}")
+    mapper = Mapper(store, _settings())
+    outs: dict[str, list] = {"a": [], "b": []}
+    errors: list[BaseException] = []
+
+    def drive(robot: str, part: list) -> None:
+        try:
+            for i, f in enumerate(part):
+                outs[robot].append(mapper.process_frame(robot, f, seq=i, stamp=float(i)))
+        except BaseException as exc:  # pragma: no cover - reported below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=drive, args=("a", frames[:N])),
+               threading.Thread(target=drive, args=("b", frames[N:]))]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=300)
+    assert not errors and all(not t.is_alive() for t in threads)
+    assert [o.seq for o in outs["a"]] == list(range(N)) and [o.seq for o in outs["b"]] == list(range(N))
+    fids = sorted(o.frame_id for o in outs["a"] + outs["b"])
+    assert len(set(fids)) == 2 * N and store.stats()["frames"] == 2 * N
+    assert sorted(mapper.detector.keys) == fids
+    assert sum(o.revisit is not None for o in outs["b"]) >= 1  # b drives a's route meanwhile
+    art = store.load_art_state()
+    np.testing.assert_array_equal(np.asarray(art["weights"]), np.asarray(mapper.pipeline.art.to_state()["weights"]))
+    voc = store.load_art_state("default:orb-vocabulary")
+    np.testing.assert_array_equal(np.asarray(voc["words"]), mapper.detector.vocabulary.words)
+    for robot in ("a", "b"):
+        assert store.robot_state(robot).last_place_id == outs[robot][-1].place_id
+    mapper.close()
+
+
 def test_lock_free_preparation_matches_the_pipeline():
     """Mapper._prepare + _describe (signatures and ORB outside the lock) give what describe_frame and
     RevisitDetector.describe give on the same state (the pipeline as oracle)."""
