@@ -8,6 +8,10 @@ For 1 and 4 robots:
     frame-to-event latency = arrival of the frame's event on semslam/v1/robots/<id>/events minus the capture
     stamp in the frame's attachment (same clock: one machine), p50 / p99.
 
+After the mapper phases (the 4-robot map in place), ``--lookups`` loop-closure lookups by JPEG over Zenoh
+(``semslam/v1/loop/lookup``, one at a time, the daemon otherwise idle): p50 / p99 against an ORB yardstick (OpenCV
+ORB, 500 features, one thread, on the same decoded frames, measured in this process). Goal: p99 <= 2x ORB.
+
 Frames: a simulated indoor tour (simulator.generate_tour), JPEG-encoded once up front so that publishing costs
 little CPU. Processors (--processors, each in its own daemon process):
   * mapper: `semslam serve` as shipped, the real service.mapper.Mapper on a fresh SQLite map (temporary folder);
@@ -135,6 +139,27 @@ def start_daemon(tmp: Path, port: int, workers: int, kind: str = "mapper") -> su
                             stderr=subprocess.STDOUT)
 
 
+def lookups(session, frames: list[bytes], n: int) -> tuple[list[float], list[float]]:
+    """Lookup latencies (ms, request to reply) by JPEG, and ORB yardstick times on the same frames."""
+    from api.zenoh_transport import LOOKUP_KEY
+
+    cv2.setNumThreads(1)
+    orb = cv2.ORB_create(nfeatures=500)
+    lat, ref = [], []
+    for i in range(n):
+        jpg = frames[(7 * i) % len(frames)]
+        t = time.perf_counter()
+        replies = [r for r in session.get(LOOKUP_KEY, payload=jpg, timeout=10.0) if r.ok]
+        lat.append((time.perf_counter() - t) * 1e3)
+        if not replies:
+            raise RuntimeError("lookup: no reply")
+        img = cv2.imdecode(np.frombuffer(jpg, np.uint8), cv2.IMREAD_COLOR)
+        t = time.perf_counter()
+        orb.detectAndCompute(img, None)
+        ref.append((time.perf_counter() - t) * 1e3)
+    return lat, ref
+
+
 def publish(session, robot: str, frames: list[bytes], rate: float | None, stop: threading.Event, sent: list[int],
             window: threading.Semaphore):
     pub = session.declare_publisher(frames_key(robot), encoding=zenoh.Encoding.IMAGE_JPEG,
@@ -214,6 +239,7 @@ def main() -> int:
     ap.add_argument("--window", type=int, default=3, help="frames in flight per robot, throughput phase")
     ap.add_argument("--processors", nargs="+", default=["mapper", "core", "decode"],
                     choices=("mapper", "core", "decode"), help="daemon processors to measure (default: all three)")
+    ap.add_argument("--lookups", type=int, default=100, help="lookups by JPEG after the mapper phases (0: none)")
     ap.add_argument("--serve-with", nargs=2, metavar=("KIND", "CONFIG"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.serve_with:
@@ -224,6 +250,7 @@ def main() -> int:
         print(f"{len(frames)} frames 640x480 JPEG q90, mean {np.mean([len(f) for f in frames]) / 1024:.0f} KiB; "
               f"{os.cpu_count()} CPUs; daemon workers {args.workers}")
         rows = []
+        looked = None
         for kind, n_robots in [(k, n) for k in args.processors for n in (1, 4)]:
             port = free_port()
             daemon = start_daemon(tmp, port, args.workers, kind)
@@ -240,6 +267,8 @@ def main() -> int:
                     rate = max(flood["fps"] * args.load / n_robots, 0.5)
                     paced = phase(session, robots, frames, args.seconds, rate)
                     rows.append((kind, n_robots, flood, paced, rate))
+                    if kind == "mapper" and n_robots == 4 and args.lookups > 0:
+                        looked = lookups(session, frames, args.lookups)
             finally:
                 daemon.terminate()
                 daemon.wait(30)
@@ -253,6 +282,13 @@ def main() -> int:
         for kind in args.processors:
             best = max(r[2]["fps"] for r in rows if r[0] == kind)
             print(f"{kind}: goal >= 60 frames/s in total {'met' if best >= 60 else 'NOT met'} (best {best:.1f})")
+        if looked is not None:
+            lat, ref = looked
+            p99, orb = float(np.percentile(lat, 99)), float(np.median(ref))
+            met = "met" if p99 <= 2 * orb else "NOT met"
+            print(f"lookup by 640x480 JPEG over Zenoh ({len(lat)}, after the 4-robot map): p50 "
+                  f"{np.percentile(lat, 50):.1f} p99 {p99:.1f} ms; ORB yardstick (500 features, same frames, this "
+                  f"process) p50 {orb:.2f} ms: p99 = {p99 / orb:.2f}x (goal <= 2x: {met})")
     return 0
 
 

@@ -81,25 +81,29 @@ def open_mapper(tmp: str, name: str):
 
 
 class Yardstick:
-    """One OpenCV ORB extraction, 500 features (OpenCV defaults otherwise), on a decoded frame."""
+    """One OpenCV ORB extraction, 500 features (OpenCV defaults otherwise), on a decoded frame; ``cpu`` collects
+    the thread CPU time of each call."""
 
     def __init__(self) -> None:
         self.orb = cv2.ORB_create(nfeatures=500)
+        self.cpu: list[float] = []
 
     def __call__(self, img: np.ndarray) -> float:
-        t = time.perf_counter()
+        c, t = time.thread_time(), time.perf_counter()
         self.orb.detectAndCompute(img, None)
+        self.cpu.append((time.thread_time() - c) * 1e3)
         return (time.perf_counter() - t) * 1e3
 
 
 def mapped(mapper, jpegs: list[bytes], orb: Yardstick | None = None, on_frame=None) -> dict[str, list[float]]:
     """Every frame decoded + ``process_frame`` (and the yardstick on the same decoded frame, right after)."""
-    timings: dict[str, list[float]] = {s: [] for s in (*STAGES, "orb")}
+    timings: dict[str, list[float]] = {s: [] for s in (*STAGES, "orb", "cpu")}
     for i, b in enumerate(jpegs):
-        t = time.perf_counter()
+        c, t = time.thread_time(), time.perf_counter()
         img = decode(b)
         dec = (time.perf_counter() - t) * 1e3
         out = mapper.process_frame("r1", img, i, float(i))
+        timings["cpu"].append((time.thread_time() - c) * 1e3)  # this thread's CPU time: decode + process_frame
         for s in STAGES[1:-1]:
             timings[s].append(out.timings_ms.get(s, float("nan")))
         timings["decode"].append(dec)
@@ -146,6 +150,10 @@ def stages(size: tuple[int, int], frames: int, lookups: int, seed: int) -> None:
     print(f"{w}x{h}: ORB yardstick (500 features, same frames) p50 {orb50:.2f} ms; mapper total p50 "
           f"{_pct(tm['total'], 50):.2f} ms = {ratio:.2f}x ORB (goal <= 3x: {_met(ratio <= 3)}); "
           f"mean {np.mean(tm['total']):.2f} ms = {np.mean(tm['total']) / np.mean(tm['orb']):.2f}x")
+    orb_cpu = _pct(orb.cpu[: len(jpegs)], 50)
+    cpu = _pct(tm["cpu"], 50) / orb_cpu
+    print(f"{w}x{h}: thread CPU time p50 {_pct(tm['cpu'], 50):.2f} ms = {cpu:.2f}x ORB's {orb_cpu:.2f} ms (CPU time "
+          f"is less sensitive to the machine's load than wall time; goal <= 3x: {_met(cpu <= 3)})")
     lk = _pct(by_image, 99) / _pct(orb_lookup, 50)
     print(f"{w}x{h}: lookup by JPEG (decode included) p50 {_pct(by_image, 50):.1f} p99 {_pct(by_image, 99):.1f} ms "
           f"= {lk:.2f}x ORB p50 {_pct(orb_lookup, 50):.2f} (goal p99 <= 2x: {_met(lk <= 2)}); by frame id p50 "
@@ -173,8 +181,11 @@ def growth(size: tuple[int, int], frames: int, seed: int) -> None:
     early, late = float(np.median(total[100:400])), float(np.median(total[-300:]))
     orb_early, orb_late = float(np.median(tm["orb"][100:400])), float(np.median(tm["orb"][-300:]))
     r = late / early
+    cpu = np.asarray(tm["cpu"])
+    c_early, c_late = float(np.median(cpu[100:400])), float(np.median(cpu[-300:]))
     print(f"growth: median total frames 100-399 {early:.2f} ms, last 300 {late:.2f} ms: {r:.2f}x (goal <= 1.3x: "
-          f"{_met(r <= 1.3)}); ORB yardstick {orb_early:.2f} / {orb_late:.2f} ms; {words} visual words")
+          f"{_met(r <= 1.3)}); thread CPU time {c_early:.2f} / {c_late:.2f} ms: {c_late / c_early:.2f}x; "
+          f"ORB yardstick {orb_early:.2f} / {orb_late:.2f} ms; {words} visual words")
     (rss0, k0), (rss1, k1) = marks[399], marks[len(jpegs) - 1]
     per = (rss1 - rss0) / max(k1 - k0, 1)
     print(f"growth: RSS {rss0 / 1024:.0f} MiB at frame 400 ({k0} keyframes), {rss1 / 1024:.0f} MiB at the end ({k1}): "
