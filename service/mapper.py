@@ -62,6 +62,7 @@ from semslam_core.revisit_detector import KeyframeVectors, RevisitConfig, Revisi
 from semslam_core.semantic_descriptor import SemanticDescriptor, describe
 from semslam_core.verification import GeometryConfig
 from semslam_core.visual_vocabulary import VisualVocabulary
+from service.mapper_records import Candidate, FrameOutcome, Localization, LookupCandidate, RevisitMatch
 
 log = logging.getLogger(__name__)
 
@@ -69,64 +70,6 @@ log = logging.getLogger(__name__)
 CH_ORB, CH_WORDS, CH_GRADIENT, CH_LAYOUT, CH_META = "orb", "words", "gradient", "layout", "meta"
 CH_HOG = "hog"  # float16; maps made before this channel have none: it is then absent from their rows' fusion
 VOCABULARY_SUFFIX = ":orb-vocabulary"
-
-
-@dataclass
-class RevisitMatch:
-    place_id: int
-    frame_id: int
-    score: float
-
-
-@dataclass
-class Candidate:
-    frame_id: int
-    place_id: int
-    score: float
-
-
-@dataclass
-class FrameOutcome:
-    robot_id: str
-    seq: int
-    stamp: float
-    place_id: int
-    new_place: bool
-    similarity: float
-    frame_id: int | None
-    revisit: RevisitMatch | None
-    candidates: list[Candidate]
-    timings_ms: dict[str, float]
-    kind: str | None = None  # stored frame kind ("place" / "revisit" / "sampled"), None when not kept
-
-
-@dataclass
-class LookupCandidate:
-    place_id: int
-    frame_id: int
-    score: float
-    verified: bool
-
-
-@dataclass
-class Localization:
-    """A robot's frame matched to the saved map (localization mode): nothing was added, learned or written.
-    ``place_id`` / ``frame_id`` / ``score``: the best candidate (None when the map has none); ``verified``: its
-    accumulated score reaches ``revisit.threshold``; ``revisit``: the match when verified (daemon events then
-    have type ``revisit``)."""
-
-    robot_id: str
-    seq: int
-    stamp: float
-    place_id: int | None
-    frame_id: int | None
-    score: float | None
-    verified: bool
-    candidates: list[LookupCandidate]
-    timings_ms: dict[str, float]
-    revisit: RevisitMatch | None = None
-    new_place: bool = False
-    mode: str = "localize"
 
 
 @dataclass
