@@ -114,6 +114,7 @@ class _Plan:
     vocabulary_state: dict | None
     ticket: int
     words: dict[str, float] | None = None  # the frame's place words (added to its place with the write)
+    pose: tuple[float, float, float, float] | None = None  # stored with the frame when it is kept
     frame_id: int | None = None
     pruned: list[int] = field(default_factory=list)
     written: bool = False
@@ -318,13 +319,8 @@ class Mapper:
                       source: str | None = None, pose: tuple[float, float, float, float] | None = None
                       ) -> FrameOutcome:
         """One frame of ``robot_id`` through description, resolver, revisit detection and storage (a robot in
-<<<<<<< HEAD
         localization mode, ``daemon.mode`` / ``daemon.localize_robots``: ``localize`` instead). ``pose`` (x, y, z,
-        yaw of the robot when the frame was taken) is stored with the frame when it is kept."""
-        from storage import FrameRecord
-=======
-        localization mode, ``daemon.mode`` / ``daemon.localize_robots``: ``localize`` instead).
->>>>>>> 2d0873d (mapper: the lock only for shared state. A robot's frames one at a time (per-robot lock); the mapper lock for ART + words + index query, then filter + map decision + memories + state snapshots, then the index add; geometric verification (RevisitDetector.begin_detect / verify / finish_detect, candidates' keypoints loaded outside the lock) and the database write (in decision order: a ticket, so the stored ART state never goes back) outside it; lookups verify outside the lock too. revisit.cache_size 4096 -> 512 (~15 KB per cached keyframe; the others are read when verified). Test: two robots from two threads keep the map, index, ART state and vocabulary consistent. Single-threaded results unchanged: corridor 0.748/0.306/0.648, nordland-600 0.923/0.537/0.826)
+        yaw of the robot when the frame was taken) is stored with the frame when it is kept.
 
         Frames of one robot are processed one at a time (a per-robot lock: its resolver, filter and place);
         frames of different robots overlap: the mapper lock is held only for the steps on shared state
@@ -358,6 +354,7 @@ class Mapper:
                 t5 = clock()
                 det = self.detector.finish_detect(robot_id, seq, vectors, ret, k=5) if ret is not None else None
                 plan = self._plan(robot_id, rob, seq, stamp, source, desc, decision, vectors, det, prep, patches)
+                plan.pose = pose
                 t6 = clock()
             self._write(plan)  # the database: outside the mapper lock, in decision order
             t7 = clock()
@@ -435,28 +432,6 @@ class Mapper:
                     if p.prev_place is not None:
                         p.edge = (p.prev_place, p.place_id, "traversal", None)
                 else:
-<<<<<<< HEAD
-                    w.touch_place(place_id, stamp, robot_id=robot_id, visit=(revisit is not None
-                                                                            and place_id != prev_place))
-                if prep.words is not None:
-                    w.add_place_words(place_id, prep.words)
-                if keep:
-                    rec = FrameRecord(robot_id=robot_id, seq=int(seq), stamp=float(stamp), place_id=place_id,
-                                      session_id=rob.session_id, kind=kind_frame,
-                                      category_grid=desc.category_grid, descriptor=desc.descriptor.to_dict(),
-                                      vectors=self._vectors_bytes(robot_id, seq, vectors),
-                                      thumbnail=prep.thumbnail, similarity=float(decision.similarity),
-                                      source=source, pose=pose)
-                    frame_id = w.add_frame(rec)
-                    if new_place:
-                        w.set_reference_frame(place_id, frame_id)
-                if edge is not None:
-                    w.add_edge(edge[0], edge[1], edge[2], score=edge[3], robot_id=robot_id, stamp=stamp)
-                changed = self.memory.update(desc.category_grid, desc.signatures, patches, frame_id,
-                                             used=desc.used_categories)
-                for cat in changed:
-                    r = self.memory.best(cat)
-=======
                     w.touch_place(p.place_id, p.stamp, robot_id=p.robot_id,
                                   visit=(p.revisit is not None and p.place_id != p.prev_place))
                 if p.words is not None:
@@ -468,14 +443,13 @@ class Mapper:
                                       descriptor=d.descriptor.to_dict(),
                                       vectors=self._vectors_bytes(p.robot_id, p.seq, p.vectors),
                                       thumbnail=p.thumbnail, similarity=float(p.decision.similarity),
-                                      source=p.source)
+                                      source=p.source, pose=p.pose)
                     p.frame_id = w.add_frame(rec)
                     if p.new_place:
                         w.set_reference_frame(p.place_id, p.frame_id)
                 if p.edge is not None:
                     w.add_edge(p.edge[0], p.edge[1], p.edge[2], score=p.edge[3], robot_id=p.robot_id, stamp=p.stamp)
                 for cat, r in p.patches:
->>>>>>> 2d0873d (mapper: the lock only for shared state. A robot's frames one at a time (per-robot lock); the mapper lock for ART + words + index query, then filter + map decision + memories + state snapshots, then the index add; geometric verification (RevisitDetector.begin_detect / verify / finish_detect, candidates' keypoints loaded outside the lock) and the database write (in decision order: a ticket, so the stored ART state never goes back) outside it; lookups verify outside the lock too. revisit.cache_size 4096 -> 512 (~15 KB per cached keyframe; the others are read when verified). Test: two robots from two threads keep the map, index, ART state and vocabulary consistent. Single-threaded results unchanged: corridor 0.748/0.306/0.648, nordland-600 0.923/0.537/0.826)
                     ok, png = cv2.imencode(".png", r.pixels)
                     if ok:
                         w.upsert_patch(cat, r.signature, png.tobytes(), distance=r.distance,
