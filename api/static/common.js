@@ -53,5 +53,6 @@ export function el(name, attrs = {}, parent = null) {
   return e;
 }
 
-// the text a place is found by (search box); more fields (e.g. place words) can be added here
-export const searchFields = [(node) => node.label, (node) => node.note];
+// the text a place is found by (search box); more fields can be added here
+export const searchFields = [(node) => node.label, (node) => node.note, (node) => (node.words || []).join(" · "),
+  (node) => node.description];

@@ -2,6 +2,7 @@
 "use strict";
 
 import { $, API, api, fmtTime, state, token } from "./common.js";
+import { enableWordEdits, renderWords } from "./words.js";
 
 const FRAMES_PAGE = 24;
 
@@ -65,6 +66,7 @@ export async function select(id) {
     tr.insertCell().textContent = String(v);
     tr.dataset.field = k;
   }
+  renderWords(p, select);
   const ul = $("detail-neighbours");
   ul.replaceChildren();
   for (const nb of p.neighbours) {
@@ -121,6 +123,7 @@ async function loadFrames(placeId, offset) {
 export function updateEditable() {
   const enabled = token() !== "" && (!state.info || state.info.mutations_enabled);
   for (const id of ["edit-label", "edit-note", "edit-save"]) $(id).disabled = !enabled;
+  enableWordEdits(enabled);
   const status = $("edit-status");
   if (!enabled && !status.classList.contains("error")) {
     status.textContent = state.info && !state.info.mutations_enabled ?

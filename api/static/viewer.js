@@ -1,12 +1,14 @@
 // semslam map viewer: plain JS modules + SVG, no dependencies (works offline).
 // Draws /api/v1/graph?layout=true (positions computed server-side, api/layout.py: no two places closer than
 // graph.layout.min_distance), a robot selector (/api/v1/robots), a robot's track on demand
-// (/api/v1/robots/<id>/track), a time range, search by label / note, and the place panel (panel.js).
+// (/api/v1/robots/<id>/track), a time range, search by label / note / place words (words.js), and the place panel
+// (panel.js).
 "use strict";
 
 import { $, API, api, robotColour, showMessage, state } from "./common.js";
 import { applyFilters, centreOn, drawTrack, fitView, render, renderLegend, setupPanZoom } from "./draw.js";
 import { hideTooltip, moveTooltip, saveEdits, select, showTooltip, updateEditable } from "./panel.js";
+import { bestWordMatch } from "./words.js";
 
 // maps larger than this are drawn from their most recently seen places (the downloads hold everything)
 const MAX_DRAWN = 3000;
@@ -118,7 +120,7 @@ function showRange() {
     "no time range";
 }
 
-// ---------------------------------------------------------------- search by label / note / id
+// ---------------------------------------------------------------- search by label / note / place words
 function onSearch() {
   state.query = $("search").value;
   const { matches } = applyFilters();
@@ -126,9 +128,11 @@ function onSearch() {
   renderLegend();
 }
 
-function onSearchKey(ev) {
+async function onSearchKey(ev) {
   if (ev.key !== "Enter") return;
-  const first = [...state.nodes.values()].find((e) => e.g.classList.contains("match"));
+  const best = await bestWordMatch(state.query);  // a place word: its best-scoring place, else the first match
+  const first = best !== null && state.nodes.has(best) ? state.nodes.get(best) :
+    [...state.nodes.values()].find((e) => e.g.classList.contains("match"));
   if (first) { select(first.node.id); centreOn(first.node.id); }
 }
 
