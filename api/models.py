@@ -291,6 +291,9 @@ class ApiInfo(_Out):
     frames: int
     edges: int
     robots: int
+    art_categories: int = Field(0, description="Fuzzy ART categories of the map's short-term memory (thesis 4.1.4)")
+    core_profile: str | None = Field(None, description="[core] profile the categories were learned with "
+                                     "(service / thesis; null: none recorded)")
     mutations_enabled: bool = Field(description="whether an api token is configured")
     lookup_available: bool
     max_lookup_image_bytes: int

@@ -191,6 +191,7 @@ class MapQueries:
         self._refreshed = -1e9
         self._layout_cache: tuple[Any, tuple[dict[int, tuple[float, float]], float]] | None = None
         self._patches: tuple[int, Any, tuple[int, ...]] | None = None
+        self._art: tuple[int, int, str | None] | None = None
         self.counts: dict[str, int] = {}
 
     def count(self, what: str) -> None:
@@ -229,10 +230,25 @@ class MapQueries:
     # ------------------------------------------------------------------ reads
     def info(self) -> ApiInfo:
         s = self.store.stats()
+        art_categories, core_profile = self._art_summary()
         return ApiInfo(places=s["places"], frames=s["frames"], edges=s["edges"], robots=s["robots"],
+                       art_categories=art_categories, core_profile=core_profile,
                        mutations_enabled=bool(self.api_token), lookup_available=callable(self._lookup),
                        max_lookup_image_bytes=self.max_image_bytes, max_body_bytes=self.max_body_bytes,
                        errors=dict(sorted(self.counts.items())), pending=self.admission.pending_all())
+
+    def _art_summary(self) -> tuple[int, str | None]:
+        """(categories, ``[core] profile``) of the stored Fuzzy ART network of ``patch_owner`` (read once per
+        change of the map)."""
+        rev = self.store.current_rev()
+        with self._lock:
+            if self._art is not None and self._art[0] == rev:
+                return self._art[1], self._art[2]
+        state = self.store.load_art_state(self.patch_owner) or {}
+        n, profile = len(state.get("counts", ())), state.get("core_profile")
+        with self._lock:
+            self._art = (rev, n, profile)
+        return n, profile
 
     def list_places(self, q: PlacesQuery | None = None) -> PlaceList:
         q = q or PlacesQuery()

@@ -1,13 +1,26 @@
-"""Patch memory (thesis 3.1.2, 5.2): per category its best-fit <patch signature, patch> pair (long-term memory).
+"""Patch memory (thesis 3.1.2, 5.1-5.2): per category its best-fit <patch signature, patch> pair (long-term memory).
 
-Each category is represented by one real patch: the member closest (Euclidean, in signature space) to the
-category's running mean signature over every patch learned into it so far. ``update`` is called once per frame with
-that frame's categories, signatures and patch pixels; it updates the running means of all categories present, and
-for each one re-measures the kept patch against the moved mean and replaces it when a member of this frame is
-closer. Thesis 3.1.2 copies a pair into long-term memory only "whenever a semantic description uses that pairing":
-pass ``used`` = the categories of the frame's clusters (size >= 2) to keep records only for those (the running means
-still include every member). ``reconstruct`` pastes the best-fit patches by a category grid, i.e. the frame "as the
-model sees it" (thesis Ch. 5); categories without a record (or -1) become a mid-grey patch.
+What is kept, exactly:
+
+* **Running means.** Every patch learned into a category (used or not) adds to the category's running mean
+  signature (sums and member counts).
+* **Candidates** (in process, ``candidates = k`` per category, every category): the ``k`` members closest
+  (Euclidean, in signature space) to the category's *current* mean. Each time a frame has members of the
+  category, the kept candidates are re-measured against the moved mean together with the frame's new members,
+  and the ``k`` closest stay. A member dropped once never comes back, so with ``k = 1`` the best-fit is the
+  closest member among those that were the closest at the time they arrived; a larger ``k`` reconsiders more of
+  the past as the mean drifts. Thesis 5.1 shows "a maximum of 20 patches for each category, ranging from patches
+  that have the least distance to their category's mean patch signature": the thesis profile keeps 20.
+* **Records** (long-term memory, what the map stores): thesis 3.1.2 copies a pair into long-term memory only
+  "whenever a semantic description uses that pairing". When a frame's description uses a category (pass ``used`` =
+  the categories of its clusters of size >= 2), its record becomes its best candidate then (which may be a
+  member of an earlier frame). A category never used has no record.
+* ``reconstruct`` pastes the records by a category grid, i.e. the frame "as the model sees it" (thesis 5.2), from
+  "only the unique patch signatures that have been stored within the database" (3.1.3): categories without a
+  record (never part of a cluster of size >= 2), and -1, become a mid-grey patch.
+
+``put`` restores a stored record (it also becomes the category's only candidate); the candidates and running means
+of a restarted process start again from there.
 """
 
 from __future__ import annotations
@@ -19,7 +32,7 @@ import cv2
 import numpy as np
 
 UNKNOWN_GREY = 128
-STATE_VERSION = 1
+STATE_VERSION = 2
 
 
 @dataclass
@@ -32,8 +45,12 @@ class PatchRecord:
 
 
 class PatchMemory:
-    def __init__(self) -> None:
+    def __init__(self, candidates: int = 1) -> None:
+        if int(candidates) < 1:
+            raise ValueError(f"candidates must be >= 1, got {candidates}")
+        self.candidates = int(candidates)
         self._records: dict[int, PatchRecord] = {}
+        self._pool: dict[int, list[PatchRecord]] = {}  # closest to the current mean first
         self._sums = np.zeros((0, 0), dtype=np.float64)
         self._counts = np.zeros(0, dtype=np.int64)
 
@@ -47,7 +64,16 @@ class PatchMemory:
         return [self._records[c] for c in sorted(self._records)]
 
     def best(self, category: int) -> PatchRecord | None:
+        """The long-term record of ``category`` (None if no description used it yet)."""
         return self._records.get(int(category))
+
+    def candidates_of(self, category: int) -> list[PatchRecord]:
+        """The kept candidates of ``category``, closest to the current mean first."""
+        return list(self._pool.get(int(category), ()))
+
+    def candidate_bytes(self) -> int:
+        """Pixel bytes held by the candidates (records share their candidate's pixels)."""
+        return sum(r.pixels.nbytes for pool in self._pool.values() for r in pool)
 
     def mean_signature(self, category: int) -> np.ndarray | None:
         c = int(category)
@@ -67,10 +93,11 @@ class PatchMemory:
             self._sums, self._counts = sums, counts
 
     def update(self, categories, signatures, patches, source, used: set[int] | None = None) -> list[int]:
-        """Add one frame's patches; returns the categories whose best-fit record was created or replaced.
+        """Add one frame's patches; returns the categories whose record was created or replaced.
 
         ``categories``: (P,) or (rows, cols) ids (-1 ignored); ``signatures``: (P, dim);
-        ``patches``: (rows, cols, ph, pw[, C]) from ``patch_view`` or (P, ph, pw[, C]).
+        ``patches``: (rows, cols, ph, pw[, C]) from ``patch_view`` or (P, ph, pw[, C]); ``used``: the categories
+        whose record may change (None: all).
         """
         cats = np.asarray(categories, dtype=np.int64).reshape(-1)
         sig = np.asarray(signatures, dtype=np.float64)
@@ -93,20 +120,33 @@ class PatchMemory:
         dist = np.sqrt(((sv - means) ** 2).sum(axis=1))  # each member against its own category's mean
         order = np.lexsort((dist, cv))  # by category, then distance
         cs = cv[order]
-        heads = order[np.r_[True, cs[1:] != cs[:-1]]]  # the closest member of each category present
+        starts = np.flatnonzero(np.r_[True, cs[1:] != cs[:-1]])
+        ends = np.r_[starts[1:], len(order)]
+        k = self.candidates
         changed: list[int] = []
-        for h in heads.tolist():
-            c = int(cv[h])
+        for a, b in zip(starts.tolist(), ends.tolist(), strict=True):
+            members = order[a : min(b, a + k)].tolist()  # this frame's k closest members of the category
+            c = int(cv[members[0]])
+            mean = means[members[0]]
+            pool = self._pool.get(c, [])
+            for r in pool:  # re-measure the kept candidates against the moved mean
+                r.distance = float(np.sqrt(((r.signature - mean) ** 2).sum()))
+            pool.sort(key=lambda r: r.distance)
+            dists = [r.distance for r in pool] + [float(dist[m]) for m in members]
+            keep = sorted(range(len(dists)), key=lambda i: (dists[i], i))[:k]  # ties: the earlier one stays
+            pool = [pool[i] if i < len(pool) else self._record(c, members[i - len(pool)], sig, pix, idx, dist, source)
+                    for i in keep]
+            self._pool[c] = pool
             if used is not None and c not in used:
                 continue
-            rec = self._records.get(c)
-            if rec is not None:
-                rec.distance = float(np.sqrt(((rec.signature - means[h]) ** 2).sum()))
-            if rec is None or dist[h] < rec.distance:
-                m = idx[h]
-                self._records[c] = PatchRecord(c, sig[m].copy(), np.array(pix[m], copy=True), float(dist[h]), source)
+            if self._records.get(c) is not pool[0]:
+                self._records[c] = pool[0]
                 changed.append(c)
         return changed
+
+    @staticmethod
+    def _record(c, m, sig, pix, idx, dist, source) -> PatchRecord:
+        return PatchRecord(c, sig[idx[m]].copy(), np.array(pix[idx[m]], copy=True), float(dist[m]), source)
 
     def reconstruct(self, category_grid, patch_shape) -> np.ndarray:
         """Frame of best-fit patches laid out by ``category_grid`` (rows, cols); ``patch_shape`` = (ph, pw[, C]).
@@ -128,24 +168,41 @@ class PatchMemory:
         out = out.swapaxes(1, 2).reshape((rows * ph, cols * pw) + tuple(chans))
         return out
 
+    def grey_patches(self, category_grid) -> int:
+        """How many patches of ``category_grid`` ``reconstruct`` leaves grey (no record, or -1)."""
+        g = np.asarray(category_grid, dtype=np.int64).reshape(-1)
+        return int(sum(1 for c in g.tolist() if c not in self._records))
+
     # ---- state -----------------------------------------------------------------------------------
     def to_state(self) -> dict:
         """JSON-serialisable state (pixels as base64 raw bytes); exact round trip via ``from_state``."""
         return {
             "version": STATE_VERSION,
+            "candidates": self.candidates,
             "sums": self._sums.tolist(),
             "counts": self._counts.tolist(),
-            "records": [record_to_dict(r) for r in self.records()],
+            "records": [{**record_to_dict(r), "candidate": self._candidate_index(r)} for r in self.records()],
+            "pool": {str(c): [record_to_dict(r) for r in pool] for c, pool in sorted(self._pool.items())},
         }
+
+    def _candidate_index(self, record: PatchRecord) -> int | None:
+        pool = self._pool.get(int(record.category), [])
+        return next((i for i, r in enumerate(pool) if r is record), None)
 
     @classmethod
     def from_state(cls, state: dict) -> PatchMemory:
-        if int(state.get("version", -1)) != STATE_VERSION:
+        version = int(state.get("version", -1))
+        if version not in (1, STATE_VERSION):
             raise ValueError(f"unsupported PatchMemory state version {state.get('version')!r}")
-        mem = cls()
+        mem = cls(int(state.get("candidates", 1)))
         mem.load_means_state(state)
         for d in state["records"]:
             mem.put(record_from_dict(d))
+        for c, pool in state.get("pool", {}).items():
+            mem._pool[int(c)] = [record_from_dict(d) for d in pool]
+        for d in state["records"]:  # a record that is one of the candidates is the same object again
+            if d.get("candidate") is not None:
+                mem._records[int(d["category"])] = mem._pool[int(d["category"])][int(d["candidate"])]
         return mem
 
     def means_state(self) -> dict:
@@ -159,9 +216,18 @@ class PatchMemory:
         self._counts = counts
         self._sums = sums.reshape(len(counts), -1) if len(counts) else np.zeros((0, 0))
 
+    def relabel_sources(self, fn) -> None:
+        """Replace every kept source by ``fn(source)`` (e.g. a frame that no longer exists)."""
+        seen: dict[int, PatchRecord] = {id(r): r for pool in self._pool.values() for r in pool}
+        seen.update({id(r): r for r in self._records.values()})
+        for r in seen.values():
+            r.source = fn(r.source)
+
     def put(self, record: PatchRecord) -> None:
-        """Restore one record (e.g. loaded from the long-term memory store)."""
-        self._records[int(record.category)] = record
+        """Restore one record (e.g. loaded from the long-term memory store); it becomes the only candidate."""
+        c = int(record.category)
+        self._records[c] = record
+        self._pool[c] = [record]
 
 
 def record_to_dict(r: PatchRecord) -> dict:

@@ -2,7 +2,7 @@
 
     frame (any size, grey/BGR)
       -> patch grid (8 x 5)                         patch_grid
-      -> patch signatures (Tamura, [0, 1])          patch_signature
+      -> patch signatures (Tamura, [0, 1])          patch_signature (scope, calibration: SignatureConfig)
       -> Fuzzy ART categories (online)              fuzzy_art
       -> clusters (4-connected, size >= 2)          clusters
       -> semantic descriptor (quadrants, tags)      semantic_descriptor
@@ -52,6 +52,7 @@ class CoreConfig:
     layout_weight: float = 0.0  # category mode: multiplies size/quadrant/relationship weights (0: layout ignored)
     category_threshold: float = 3.6  # category mode: similarity below which a frame counts towards a new place
     hysteresis_frames: int | None = None  # frames in a row below the threshold for a new place; None: 1 / 3 by mode
+    memory_candidates: int = 1  # patch memory: members per category reconsidered as its mean moves (patch_memory.py)
 
     def __post_init__(self) -> None:
         if int(self.min_cluster_size) < 1:
@@ -70,6 +71,7 @@ class CoreConfig:
             raise ValueError(f"hysteresis_frames must be >= 1, got {self.hysteresis_frames}")
         self.make_category_fis()  # validates the category weight in either mode
         self.make_resolver()
+        self.make_memory()
 
     def make_fis(self) -> SimilarityFIS:
         """The thesis' FIS (3 inputs) with the configured rule weights."""
@@ -92,6 +94,10 @@ class CoreConfig:
 
     def make_art(self) -> FuzzyART:
         return FuzzyART(self.signature.dim, self.vigilance, self.alpha, self.beta)
+
+    def make_memory(self) -> PatchMemory:
+        """An empty patch memory keeping ``memory_candidates`` candidates per category."""
+        return PatchMemory(self.memory_candidates)
 
 
 @dataclass
@@ -123,7 +129,7 @@ class SemanticPipeline:
         if art is not None and art.dim != self.config.signature.dim:
             raise ValueError(f"ART dim {art.dim} does not match signature dim {self.config.signature.dim}")
         self.art = art if art is not None else self.config.make_art()
-        self.memory = memory if memory is not None else PatchMemory()
+        self.memory = memory if memory is not None else self.config.make_memory()
         self.resolver: LocationResolver = self.config.make_resolver()
 
     def describe_frame(self, frame: np.ndarray, learn: bool = True) -> FrameDescription:

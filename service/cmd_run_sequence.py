@@ -132,6 +132,7 @@ def run(args: argparse.Namespace) -> int:
         mapper.close()
         store.close()
     s = mapper.stats
-    print(f"{s['frames']} frames, {s['places']} new places, {s['revisits']} revisits, {s['keyframes']} keyframes "
-          f"stored, {s['errors']} bad frames -> {args.out}", file=sys.stderr)
+    print(f"{s['frames']} frames, {s['places']} new places, {s['revisits']} revisits, "
+          f"{mapper.pipeline.art.n_categories} ART categories ([core] profile {mapper.profile}), "
+          f"{s['keyframes']} keyframes stored, {s['errors']} bad frames -> {args.out}", file=sys.stderr)
     return 0

@@ -22,12 +22,49 @@ class _Section(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
-class CoreSettings(_Section):
-    """The thesis pipeline (semslam_core)."""
+#: What ``[core] profile`` sets: every field it names that the configuration does not set explicitly. ``service``
+#: is the field defaults (the measured choices); ``thesis`` is the operating point of Tan (2011), each value with
+#: the text it rests on (docs: the thesis page). Values equal to the service defaults are listed too, so that the
+#: thesis profile stays the thesis when a service default changes.
+CORE_PROFILES: dict[str, dict[str, Any]] = {
+    "service": {},
+    "thesis": {
+        "tamura_scope": "patch",  # 4.1.3: each patch passed to Tamura.m on its own
+        "directionality": "spread",  # eq. 4.18; Fig. 5.3 lists directionality values up to 2.23
+        "calibration": "decimal",  # 4.1.4: calibrateinput() shifts decimal points until every value is <= 1
+        "resolver_mode": "thesis",  # 4.1.1: PreRecorded() compares size, quadrant and relationship through the FIS
+        "place_threshold": 5.0,  # 4.1.1: "below the threshold value of 5"; 7.1 also tries 5.2
+        "hysteresis_frames": 1,  # 4.1.1: one frame below the threshold makes it the new reference
+        "memory_candidates": 20,  # 5.1: "a maximum of 20 patches for each category", nearest to the mean first
+        "grid_cols": 8, "grid_rows": 5,  # 3.4: 640x480 in 80x96 patches, 40 per image
+        "channels": ["tamura"],  # 4.1.3: coarseness, contrast, directionality
+        "vigilance": 0.885,  # 4.1.4, 5.1, 7.1
+        "choice_alpha": 1e-6, "learning_beta": 1.0,  # ART_Create_Network's bias and learning rate (toolbox defaults)
+        "size_weight": 1.0, "quadrant_weight": 1.0, "relationship_weight": 1.0,  # 4.1.2, 5.1: weights of 1
+    },
+}
 
+
+def _profile_help() -> str:
+    sets = ", ".join(f"{k}={v}" for k, v in CORE_PROFILES["thesis"].items())
+    return (f"service: the measured defaults below; thesis: the thesis' operating point ({sets}). A field set "
+            "explicitly overrides the profile; a map remembers the profile it was made with")
+
+
+class CoreSettings(_Section):
+    """The thesis pipeline (semslam_core). ``profile`` picks a set of defaults; fields given explicitly win."""
+
+    profile: str = Field("service", pattern="^(service|thesis)$", description=_profile_help())
     grid_cols: int = Field(8, ge=1, le=64, description="patch grid columns (thesis: 8)")
     grid_rows: int = Field(5, ge=1, le=64, description="patch grid rows (thesis: 5)")
     channels: list[str] = Field(default_factory=lambda: ["tamura"], description="patch signature channels")
+    tamura_scope: str = Field("frame", pattern="^(frame|patch)$",
+                              description="Tamura neighbourhoods over the whole frame, or each patch alone (thesis)")
+    directionality: str = Field("tamura", pattern="^(tamura|spread)$",
+                                description="Tamura's 1 - r * peak spread in [0, 1], or the thesis' eq. 4.18 spread")
+    calibration: str = Field("ranges", pattern="^(ranges|decimal)$",
+                             description="raw Tamura features into [0, 1]: fixed per-feature ranges, or the thesis' "
+                             "decimal shift (/100, calibrateinput)")
     vigilance: float = Field(0.885, gt=0.0, le=1.0, description="Fuzzy ART vigilance rho (thesis: 0.885)")
     choice_alpha: float = Field(1e-6, gt=0.0, description="Fuzzy ART choice parameter alpha")
     learning_beta: float = Field(1.0, gt=0.0, le=1.0, description="Fuzzy ART learning rate beta")
@@ -47,6 +84,31 @@ class CoreSettings(_Section):
     hysteresis_frames: int | None = Field(None, ge=1, le=100,
                                           description="consecutive frames below the threshold that start a new "
                                           "place (unset: 1 in thesis mode, 3 in category mode)")
+    memory_candidates: int = Field(1, ge=1, le=100,
+                                   description="patch memory: members per category kept and reconsidered as the "
+                                   "category mean moves (pixels held in memory; thesis: 20)")
+
+    @model_validator(mode="wrap")
+    @classmethod
+    def _apply_profile(cls, data: Any, handler):
+        """Fields the input does not give take the profile's value. "Explicitly set" is pydantic's own notion: the
+        keys of the input (TOML table, ``SEMSLAM_CORE__*`` variables, keyword arguments), i.e. ``model_fields_set``;
+        it is kept as exactly those keys, so ``model_dump(exclude_unset=True)`` reloads to the same settings."""
+        if not isinstance(data, dict):
+            return handler(data)
+        values = CORE_PROFILES.get(data.get("profile", "service"))  # an unknown name: the pattern reports it
+        if not values:
+            return handler(data)
+        model = handler({**values, **data})
+        object.__setattr__(model, "__pydantic_fields_set__", set(data) & set(cls.model_fields))
+        return model
+
+    def profile_overrides(self) -> dict[str, Any]:
+        """Fields set explicitly to something other than the profile's value (what makes this not the profile)."""
+        prof = CORE_PROFILES[self.profile]
+        defaults = {name: f.get_default(call_default_factory=True) for name, f in type(self).model_fields.items()}
+        return {name: getattr(self, name) for name in sorted(self.model_fields_set - {"profile"})
+                if getattr(self, name) != prof.get(name, defaults[name])}
 
 
 class RevisitSettings(_Section):

@@ -40,10 +40,10 @@ import cv2
 import numpy as np
 
 from semslam_core.fuzzy_art import FuzzyART
-from semslam_core.patch_grid import PatchGrid, check_frame, patch_view, to_bgr_uint8
+from semslam_core.patch_grid import check_frame, patch_view, to_bgr_uint8
 from semslam_core.patch_memory import PatchMemory, PatchRecord
-from semslam_core.patch_signature import SignatureConfig, patch_signatures
-from semslam_core.pipeline import CoreConfig, FrameDescription, SemanticPipeline
+from semslam_core.patch_signature import patch_signatures
+from semslam_core.pipeline import FrameDescription, SemanticPipeline
 from semslam_core.place_recognition import FilterConfig
 from semslam_core.place_words import analysis_image, as_dict, frame_words
 from semslam_core.retrieval_descriptor import (
@@ -62,6 +62,7 @@ from semslam_core.revisit_detector import KeyframeVectors, RevisitConfig, Revisi
 from semslam_core.semantic_descriptor import SemanticDescriptor, describe
 from semslam_core.verification import GeometryConfig
 from semslam_core.visual_vocabulary import VisualVocabulary
+from service.core_profile import art_record, check_art_record, core_config
 from service.mapper_records import Candidate, FrameOutcome, Localization, LookupCandidate, RevisitMatch
 
 log = logging.getLogger(__name__)
@@ -118,6 +119,7 @@ class _Plan:
     frame_id: int | None = None
     pruned: list[int] = field(default_factory=list)
     written: bool = False
+    patch_source: list = field(default_factory=lambda: [None, None])  # [frame id, source] of this frame's patches
 
 
 @dataclass
@@ -128,18 +130,6 @@ class _Robot:
     frames: int = 0  # frames processed in this process
     on_route: bool = False  # last frame was a verified revisit
     last_seq: int | None = None
-
-
-def core_config(settings) -> CoreConfig:
-    """CoreConfig from ``settings.core`` (fields the settings do not have keep CoreConfig's defaults)."""
-    c = settings.core
-    extra = {name: getattr(c, name) for name in ("resolver_mode", "category_weight", "layout_weight",
-                                                  "category_threshold", "hysteresis_frames") if hasattr(c, name)}
-    return CoreConfig(grid=PatchGrid(cols=c.grid_cols, rows=c.grid_rows),
-                      signature=SignatureConfig(channels=tuple(c.channels)), vigilance=c.vigilance,
-                      alpha=c.choice_alpha, beta=c.learning_beta, place_threshold=c.place_threshold,
-                      size_weight=c.size_weight, quadrant_weight=c.quadrant_weight,
-                      relationship_weight=c.relationship_weight, **extra)
 
 
 def revisit_config(settings) -> RevisitConfig:
@@ -175,17 +165,22 @@ class Mapper:
         self._robot_locks: dict[str, threading.Lock] = {}
         self._ticket = 0  # map decisions taken (mapper lock) ...
         self._written = 0  # ... and written to the database, in that order
+        self._pruned: set[int] = set()  # frames pruned by a write whose _apply has not run yet
         self._write_turn = threading.Condition()
         self._local = threading.local()  # one FeatureExtractor (OpenCV ORB object) per thread
         self.core = core_config(settings)
         self.rcfg = revisit_config(settings)
         self.sample_every = int(getattr(settings.storage, "frame_sample_every", 1) or 0)
         self.stats = {"frames": 0, "keyframes": 0, "places": 0, "revisits": 0, "errors": 0}
+        self.profile = str(getattr(settings.core, "profile", "service"))
         art_state = store.load_art_state(owner)
         art = FuzzyART.from_state(art_state) if art_state else None
         if art is not None and art.dim != self.core.signature.dim:
             raise ValueError(f"stored ART network has dim {art.dim}, the configured signature has "
                              f"{self.core.signature.dim}: the map was made with other core settings")
+        if art_state:
+            check_art_record(art_state, self.core.signature, self.profile)
+        self._art_record = art_record(self.core, self.profile)  # saved with every ART state
         self.memory = self._load_memory()
         self.pipeline = SemanticPipeline(self.core, art, self.memory)
         voc_state = store.load_art_state(owner + VOCABULARY_SUFFIX)
@@ -200,14 +195,14 @@ class Mapper:
 
     # ------------------------------------------------------------------ restore
     def _load_memory(self) -> PatchMemory:
-        mem = PatchMemory()
+        mem = self.core.make_memory()
         for cat, e in self.store.load_patch_memory(self.owner).items():
             pixels = cv2.imdecode(np.frombuffer(e.pixels, np.uint8), cv2.IMREAD_UNCHANGED)
             if pixels is None:
                 log.warning("patch memory: category %d has undecodable pixels; skipped", cat)
                 continue
             mem.put(PatchRecord(int(cat), np.asarray(e.signature, np.float64), pixels, float(e.distance),
-                                e.source_frame_id))
+                                (e.source_frame_id, e.source)))
         return mem
 
     def _restore_index(self) -> None:
@@ -404,7 +399,10 @@ class Mapper:
             place_id, kind = prev_place, "sampled"
         keep = kind != "sampled" or (self.sample_every > 0 and rob.frames % self.sample_every == 0)
         # patch memory (shared): updated now; the pixels of the changed categories are written with the frame
-        changed = self.memory.update(desc.category_grid, desc.signatures, patches, None, used=desc.used_categories)
+        # a record's source is [frame id, source name]; the id is filled in when the frame is written (_write)
+        patch_source = [None, source]
+        changed = self.memory.update(desc.category_grid, desc.signatures, patches, patch_source,
+                                     used=desc.used_categories)
         patches_out = [(cat, self.memory.best(cat)) for cat in changed]
         voc = None
         if len(self.detector.vocabulary) != self._voc_saved:
@@ -412,7 +410,8 @@ class Mapper:
             self._voc_saved = len(self.detector.vocabulary)
         plan = _Plan(robot_id, rob, int(seq), float(stamp), source, desc, decision, vectors, revisit, candidates,
                      new_place, place_id, prev_place, edge, kind, keep, prep.thumbnail, patches_out,
-                     self.pipeline.art.to_state(), voc, self._ticket + 1, prep.words)
+                     {**self.pipeline.art.to_state(), **self._art_record}, voc, self._ticket + 1, prep.words,
+                     patch_source=patch_source)
         self._ticket += 1  # last: a ticket taken is always written (or given up) by _write
         return plan
 
@@ -447,17 +446,21 @@ class Mapper:
                     p.frame_id = w.add_frame(rec)
                     if p.new_place:
                         w.set_reference_frame(p.place_id, p.frame_id)
+                p.patch_source[0] = p.frame_id  # this frame's patch candidates now point at the stored frame
                 if p.edge is not None:
                     w.add_edge(p.edge[0], p.edge[1], p.edge[2], score=p.edge[3], robot_id=p.robot_id, stamp=p.stamp)
-                for cat, r in p.patches:
+                for cat, r in p.patches:  # a record may be a candidate from an earlier frame
+                    src_frame, src_name = r.source
                     ok, png = cv2.imencode(".png", r.pixels)
                     if ok:
                         w.upsert_patch(cat, r.signature, png.tobytes(), distance=r.distance,
-                                       source_frame_id=p.frame_id, source=p.source, owner=self.owner)
+                                       source_frame_id=None if src_frame in self._pruned else src_frame,
+                                       source=src_name, owner=self.owner)
                 w.save_art_state(p.art_state, owner=self.owner)
                 if p.vocabulary_state is not None:
                     w.save_art_state(p.vocabulary_state, owner=self.owner + VOCABULARY_SUFFIX)
             p.pruned = list(getattr(w, "pruned", []) or [])
+            self._pruned.update(p.pruned)  # writes run in ticket order: the next write sees them
             p.written = True
         except BaseException:
             if p.vocabulary_state is not None:
@@ -474,6 +477,10 @@ class Mapper:
         for fid in p.pruned:
             self.detector.forget(fid)
             self._place_of.pop(fid, None)
+        if p.pruned:  # patch candidates of pruned frames no longer have a frame to point at
+            gone = set(p.pruned)
+            self.memory.relabel_sources(lambda src: (None, src[1]) if src[0] in gone else src)
+            self._pruned.difference_update(gone)
         if p.frame_id is not None:
             self.detector.add(p.robot_id, p.seq, p.frame_id, p.vectors)
             self._place_of[p.frame_id] = p.place_id

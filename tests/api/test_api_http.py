@@ -42,13 +42,16 @@ def rw_client(rw_queries):
 
 
 # ----------------------------------------------------------------------------------------------- reads
-def test_info(client, gen):
+def test_info(client, gen, ro_store):
     r = client.get("/api/v1/info")
     assert r.status_code == 200
     body = r.json()
+    categories = len(ro_store.load_art_state()["counts"])
+    assert categories > 0
     assert body == {"api_version": "v1", "places": len(gen.places), "frames": len(gen.frames),
-                    "edges": sum(len(v) for v in gen.edges.values()), "robots": 1, "mutations_enabled": True,
-                    "lookup_available": False, "max_lookup_image_bytes": 200_000, "max_body_bytes": 65536,
+                    "edges": sum(len(v) for v in gen.edges.values()), "robots": 1, "art_categories": categories,
+                    "core_profile": None, "mutations_enabled": True, "lookup_available": False,
+                    "max_lookup_image_bytes": 200_000, "max_body_bytes": 65536,
                     "errors": body["errors"], "pending": {"query": 1, "lookup": 0}}  # itself
 
 

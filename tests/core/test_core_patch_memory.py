@@ -66,3 +66,49 @@ def test_bad_shapes_raise():
         mem.update([0, 1], np.zeros((3, 2)), _patches([1, 2]), "x")
     with pytest.raises(ValueError):
         mem.update([0, 1], np.zeros((2, 2)), _patches([1, 2, 3]), "x")
+
+
+def test_candidates_are_reconsidered_as_the_mean_moves():
+    """Frame a: 0.3, 0.35, 0.7 (mean 0.45: 0.35 is the closest). Frame b: 1.0 moves the mean to 0.5875, where
+    0.7 is the closest member of all. One candidate has dropped 0.7 for good; three keep it and bring it back."""
+    one, three = PatchMemory(1), PatchMemory(3)
+    for mem in (one, three):
+        mem.update([0, 0, 0], np.array([[0.3], [0.35], [0.7]]), _patches([30, 35, 70]), source="a")
+        mem.update([0], np.array([[1.0]]), _patches([100]), source="b")
+    assert one.best(0).signature.tolist() == [0.35]
+    assert three.best(0).signature.tolist() == [0.7] and three.best(0).source == "a"
+    assert [r.signature[0] for r in three.candidates_of(0)] == [0.7, 0.35, 0.3]
+    assert three.best(0).distance == pytest.approx(0.7 - 2.35 / 4)
+    assert three.candidate_bytes() == 3 * 4 * 5
+
+
+def test_a_category_used_later_gets_its_best_candidate_so_far():
+    """Unused in frame a (no record, thesis 3.1.2) but its members stay candidates: used in frame b, the record
+    is frame a's 0.55, closer to the mean 0.683 than frame b's own 1.0."""
+    mem = PatchMemory(2)
+    assert mem.update([0, 0], np.array([[0.5], [0.55]]), _patches([50, 55]), "a", used=set()) == []
+    assert mem.best(0) is None and len(mem.candidates_of(0)) == 2
+    assert mem.grey_patches(np.array([[0, 0]])) == 2  # reconstruction uses long-term records only (3.1.3)
+    assert mem.update([0], np.array([[1.0]]), _patches([100]), "b", used={0}) == [0]
+    assert mem.best(0).signature.tolist() == [0.55] and mem.best(0).source == "a"
+    assert mem.grey_patches(np.array([[0, 1, -1]])) == 2
+
+
+def test_put_seeds_the_candidates_and_state_round_trips_with_them():
+    mem = PatchMemory(3)
+    rng = np.random.default_rng(1)
+    for i in range(6):
+        cats = rng.integers(0, 4, 10)
+        mem.update(cats, rng.uniform(0, 1, (10, 3)), rng.integers(0, 256, (10, 6, 4, 3)).astype(np.uint8), f"f{i}",
+                   used={0, 1, 2})
+    back = PatchMemory.from_state(json.loads(json.dumps(mem.to_state())))
+    assert back.candidates == 3 and back.categories() == mem.categories() == [0, 1, 2]
+    for c in range(4):
+        assert [r.source for r in back.candidates_of(c)] == [r.source for r in mem.candidates_of(c)]
+    for c in mem.categories():
+        assert back.best(c) is back.candidates_of(c)[0] or mem.best(c) is not mem.candidates_of(c)[0]
+    restored = PatchMemory(3)
+    restored.put(mem.best(0))
+    assert restored.candidates_of(0) == [mem.best(0)]
+    with pytest.raises(ValueError):
+        PatchMemory(0)

@@ -4,14 +4,17 @@ corridor figures on the real dataset (skips without ../shared)."""
 from __future__ import annotations
 
 import json
+import re
 import time
 
 import cv2
 import numpy as np
 import pytest
 
+from api.query import MapQueries
 from service.cli import main
 from service.evaluation import revisit_metrics
+from storage import open_map_store
 
 from .synth import two_traversals
 
@@ -31,7 +34,7 @@ def test_metrics_hand_worked_example():
     assert tied.recall_at_100p == 0.0  # a false positive tied with the best true one
 
 
-def test_run_sequence_and_evaluate(tmp_path):
+def test_run_sequence_and_evaluate(tmp_path, capsys):
     frames, truth = two_traversals(20)
     src = tmp_path / "frames"
     src.mkdir()
@@ -53,6 +56,15 @@ def test_run_sequence_and_evaluate(tmp_path):
     # each frame's time in the mapper: positive, and together no more than the whole run took
     assert all(isinstance(x["ms"], float) and x["ms"] > 0 for x in lines)
     assert sum(x["ms"] for x in lines) <= wall_ms
+    summary = re.search(r"(\d+) ART categories \(\[core\] profile service\)", capsys.readouterr().err)
+    assert summary, "run-sequence's summary line names the ART categories"
+    store = open_map_store(f"sqlite:///{tmp_path / 'm.db'}", read_only=True)
+    try:  # the same figure as map/info reports it
+        info = MapQueries(store).info()
+        assert (info.art_categories, info.core_profile) == (int(summary.group(1)), "service")
+        assert info.art_categories > 0
+    finally:
+        store.close()
     assert lines[0]["new_place"] and lines[0]["source"] == "0000.png"
     hits = [x for x in lines[20:] if x["revisit"]]
     assert len(hits) >= 10 and all(x["revisit"]["frame"] in truth[x["frame"]] for x in hits)
