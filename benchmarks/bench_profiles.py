@@ -3,10 +3,10 @@
     .venv/bin/python benchmarks/bench_profiles.py [--seeds 0 1] [--frames 322] [--size 640x480]
 
 Both profiles (``[core] profile = "service"`` / ``"thesis"``, everything else at its defaults, every frame kept as
-a keyframe) run through the daemon's Mapper (patch signatures -> online Fuzzy ART -> descriptor -> location
-resolver -> revisit detection -> in-memory SQLite map), frame by frame side by side, on the same rendered frames:
-the thesis' first corridor stream had 322 frames at 640x480 (thesis 5.1) and gave 20 categories. Printed per
-profile and seed:
+a keyframe), and each with one choice of the other (``VARIANTS``, ``--variants`` picks columns), run through the
+daemon's Mapper (patch signatures -> online Fuzzy ART -> descriptor -> location resolver -> revisit detection ->
+in-memory SQLite map), frame by frame side by side, on the same rendered frames: the thesis' first corridor stream
+had 322 frames at 640x480 (thesis 5.1) and gave 20 categories. Printed per column and seed:
 
 * ART categories after the tour; and what the thesis' own ART would have made of the same signatures: Garrett's
   ``ART_Learn`` (the toolbox thesis 4.1.4 used) retrained on every signature to convergence (up to 100 epochs);
@@ -59,7 +59,13 @@ from simulator import (  # noqa: E402
 from simulator.writer import NOISE_SIGMA, REVISIT_DISTANCE, REVISIT_HEADING_DEG, REVISIT_MIN_SEPARATION  # noqa: E402
 from storage import open_map_store  # noqa: E402
 
-PROFILES = ("service", "thesis")
+#: column -> [core] settings: the two profiles, and each with one choice of the other, to see what a choice buys
+VARIANTS: dict[str, dict] = {
+    "service": {},
+    "thesis": {"profile": "thesis"},
+    "thesis, category resolver": {"profile": "thesis", "resolver_mode": "category"},
+    "service, per-patch Tamura": {"tamura_scope": "patch"},
+}
 EXTRA_CANDIDATES = (1, 4, 20)
 GARRETT_EPOCHS = 100
 
@@ -67,8 +73,8 @@ GARRETT_EPOCHS = 100
 class ProfileRun:
     """One profile's Mapper over the tour, plus the per-frame records the figures need."""
 
-    def __init__(self, profile: str):
-        self.settings = load_settings(None, core={"profile": profile},
+    def __init__(self, core: dict):
+        self.settings = load_settings(None, core=dict(core),
                                       storage={"frame_sample_every": 1, "keep_last_frames": None})
         self.store = open_map_store("sqlite://")
         self.mapper = Mapper(self.store, self.settings)
@@ -192,10 +198,10 @@ def report(seed: int, frames: int, size: str, runs: dict[str, ProfileRun], tour,
               "records closest to the final mean", "  same frames, memory_candidates", "Mapper ms per frame (median)",
               "patch signatures alone (median ms)"]
     names = list(rows)
-    print(f"| {'figure':40s} | " + " | ".join(f"{n:>22s}" for n in names) + " |")
-    print("|" + "-" * 42 + "|" + "|".join("-" * 24 for _ in names) + "|")
+    print(f"| {'figure':38s} | " + " | ".join(f"{n:>26s}" for n in names) + " |")
+    print("|" + "-" * 40 + "|" + "|".join("-" * 28 for _ in names) + "|")
     for i, label in enumerate(labels):
-        print(f"| {label:40s} | " + " | ".join(f"{rows[n][i]:>22s}" for n in names) + " |")
+        print(f"| {label:38s} | " + " | ".join(f"{rows[n][i]:>26s}" for n in names) + " |")
 
 
 def main() -> int:
@@ -203,6 +209,8 @@ def main() -> int:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     ap.add_argument("--frames", type=int, default=322)
     ap.add_argument("--size", default="640x480")
+    ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS), metavar="NAME",
+                    help=f"columns to run (default all: {', '.join(VARIANTS)})")
     args = ap.parse_args()
     cv2.setNumThreads(1)
     size = parse_size(args.size)
@@ -210,7 +218,7 @@ def main() -> int:
         t0 = time.perf_counter()
         world = build_world(seed)
         tour = make_tour(world, args.frames, seed)
-        runs = {p: ProfileRun(p) for p in PROFILES}
+        runs = {name: ProfileRun(core) for name, core in VARIANTS.items() if name in args.variants}
         try:
             for i in range(len(tour)):
                 img = render(world, tour.x[i], tour.y[i], tour.heading[i], size, noise_sigma=NOISE_SIGMA,
