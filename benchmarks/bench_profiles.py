@@ -19,7 +19,8 @@ had 322 frames at 640x480 (thesis 5.1) and gave 20 categories. Printed per colum
   per frame; claimed revisits right / claimed);
 * patch memory (``[core] memory_candidates``): categories with a long-term record, patches per frame that
   reconstruct grey, and how many records are the member closest to the category's final mean (brute force over
-  every member), also for other candidate counts fed the same frames;
+  every member), also for other candidate counts fed the same frames; the pixel bytes the candidates and the
+  records hold;
 * median Mapper ms per frame, and the patch signatures alone (per-patch Tamura costs more: a mosaic of patches
   each reflected by 32 pixels is ~2.6x the pixels of the reflected frame).
 """
@@ -143,6 +144,10 @@ def closest_to_final_mean(grids, signatures, memory: PatchMemory) -> tuple[int, 
     return hit, total
 
 
+def records_bytes(memory: PatchMemory) -> int:
+    return sum(r.pixels.nbytes for r in memory.records())
+
+
 def garrett_categories(signatures, vigilance: float, alpha: float, beta: float) -> tuple[int, int]:
     """Categories and epochs of Garrett's ART_Learn on all signatures: epochs over the data in order until an
     epoch changes no weight (at most 100). (Its vigilance test is ``match > rho``; ours ``>=``: equal only on
@@ -188,6 +193,7 @@ def report(seed: int, frames: int, size: str, runs: dict[str, ProfileRun], tour,
             f"{seg['detected']}/{seg['changes']}", f"{seg['spurious_per_100']:.2f}", f"{seg['places']}",
             f"{m.recall_at_1:.3f}", f"{m.recall_at_100p:.3f}", f"{m.auc_pr:.3f}", f"{right}/{len(r.claims)}",
             f"{len(r.mapper.memory)}", f"{np.mean(r.grey):.1f}", f"{hit}/{total}", ", ".join(extra),
+            f"{r.mapper.memory.candidate_bytes() / 1e6:.1f} / {records_bytes(r.mapper.memory) / 1e6:.1f}",
             f"{np.median(r.ms):.1f}", f"{np.median(r.sig_ms):.1f}",
         ]
     labels = ["ART categories (online)", "ART_Learn retrained on all (thesis)", "clusters per frame",
@@ -195,7 +201,8 @@ def report(seed: int, frames: int, size: str, runs: dict[str, ProfileRun], tour,
               "area changes with a new place", "spurious places per 100 frames", "places",
               "revisit recall@1", "revisit recall@100%P", "revisit AUC-PR", "claimed revisits right/claimed",
               "categories with a long-term record", "grey patches per reconstructed frame",
-              "records closest to the final mean", "  same frames, memory_candidates", "Mapper ms per frame (median)",
+              "records closest to the final mean", "  same frames, memory_candidates",
+              "patch pixels held: candidates / records MB", "Mapper ms per frame (median)",
               "patch signatures alone (median ms)"]
     names = list(rows)
     print(f"| {'figure':38s} | " + " | ".join(f"{n:>26s}" for n in names) + " |")

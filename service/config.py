@@ -46,9 +46,16 @@ CORE_PROFILES: dict[str, dict[str, Any]] = {
 
 
 def _profile_help() -> str:
-    sets = ", ".join(f"{k}={v}" for k, v in CORE_PROFILES["thesis"].items())
-    return (f"service: the measured defaults below; thesis: the thesis' operating point ({sets}). A field set "
-            "explicitly overrides the profile; a map remembers the profile it was made with")
+    differ = {k: v for k, v in CORE_PROFILES["thesis"].items() if k not in THESIS_SAME_AS_SERVICE}
+    sets = ", ".join(f"{k}={v}" for k, v in differ.items())
+    return (f"service: the measured defaults below; thesis: the thesis' operating point, sets {sets} "
+            "(docs/concepts.md, thesis profile). A field set explicitly wins over the profile; a map remembers the "
+            "profile it was made with")
+
+
+#: thesis values that are also the service defaults (listed in CORE_PROFILES so that they stay the thesis')
+THESIS_SAME_AS_SERVICE = ("grid_cols", "grid_rows", "channels", "vigilance", "choice_alpha", "learning_beta",
+                          "size_weight", "quadrant_weight", "relationship_weight")
 
 
 class CoreSettings(_Section):

@@ -62,7 +62,7 @@ from semslam_core.revisit_detector import KeyframeVectors, RevisitConfig, Revisi
 from semslam_core.semantic_descriptor import SemanticDescriptor, describe
 from semslam_core.verification import GeometryConfig
 from semslam_core.visual_vocabulary import VisualVocabulary
-from service.core_profile import art_record, check_art_record, core_config
+from service.core_profile import art_record, check_art_record, core_config, core_profile
 from service.mapper_records import Candidate, FrameOutcome, Localization, LookupCandidate, RevisitMatch
 
 log = logging.getLogger(__name__)
@@ -172,7 +172,7 @@ class Mapper:
         self.rcfg = revisit_config(settings)
         self.sample_every = int(getattr(settings.storage, "frame_sample_every", 1) or 0)
         self.stats = {"frames": 0, "keyframes": 0, "places": 0, "revisits": 0, "errors": 0}
-        self.profile = str(getattr(settings.core, "profile", "service"))
+        self.profile = core_profile(settings)
         art_state = store.load_art_state(owner)
         art = FuzzyART.from_state(art_state) if art_state else None
         if art is not None and art.dim != self.core.signature.dim:

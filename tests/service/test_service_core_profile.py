@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from service.config import CORE_PROFILES, CoreSettings, load_settings
+from service.config import CORE_PROFILES, THESIS_SAME_AS_SERVICE, CoreSettings, load_settings
 from service.core_profile import ART_PROFILE_KEY, ART_SIGNATURE_KEY, core_config
 from service.mapper import Mapper
 from storage import open_map_store
@@ -22,8 +22,10 @@ def test_thesis_profile_sets_the_thesis_operating_point():
     assert (service.signature.tamura_scope, service.signature.calibration, service.resolver_mode) == (
         "frame", "ranges", "category")
     assert service.memory_candidates == 1
-    # every field the thesis profile names exists, with a valid value
+    # every field the thesis profile names exists; those it shares with the service are the service defaults
     assert set(CORE_PROFILES["thesis"]) <= set(CoreSettings.model_fields)
+    service_core = CoreSettings()
+    assert all(getattr(service_core, k) == CORE_PROFILES["thesis"][k] for k in THESIS_SAME_AS_SERVICE)
 
 
 def test_explicit_fields_win_and_are_what_pydantic_calls_set(tmp_path, monkeypatch):
