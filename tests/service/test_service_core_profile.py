@@ -102,3 +102,31 @@ def test_a_map_from_before_profiles_is_a_service_map(tmp_path):
     store = open_map_store(url)
     assert store.load_art_state()[ART_PROFILE_KEY] == "service"
     store.close()
+
+
+def test_patch_candidates_of_earlier_and_pruned_frames_point_at_stored_frames(tmp_path):
+    """20 candidates per category (thesis profile): a record may be a patch of an earlier frame. Its stored source
+    is that frame while it exists and none once retention pruned it, never a dangling frame id."""
+    from simulator import iter_frames
+
+    url = f"sqlite:///{tmp_path / 'm.db'}"
+    settings = load_settings(None, core={"profile": "thesis"}, storage={"keep_last_frames": 2})
+    store = open_map_store(url, keep_last_frames=2)
+    mapper = Mapper(store, settings)
+    for i, img, _t, _w in iter_frames(1, 40, (160, 120)):
+        if i >= 24:
+            break
+        mapper.process_frame("r1", img, i, float(i), source=f"f{i}")
+    mapper.close()
+    entries = store.load_patch_memory()
+    assert entries and len(entries) == len(mapper.memory)
+    earlier = pruned = 0
+    for cat, e in entries.items():
+        rec = mapper.memory.best(cat)
+        assert e.source_frame_id == rec.source[0] and e.source == rec.source[1]
+        if e.source_frame_id is not None:
+            assert store.get_frame(e.source_frame_id, vectors=False, thumbnail=False).source == e.source
+        earlier += e.source != "f23"
+        pruned += e.source_frame_id is None
+    assert earlier > 0 and pruned > 0  # records from earlier frames, some of them pruned since
+    store.close()
