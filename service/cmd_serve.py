@@ -35,6 +35,30 @@ def _overrides(args: argparse.Namespace) -> dict:
     return o
 
 
+STOP_GRACE_S = 30.0  # beyond daemon.shutdown_timeout_s: a stop that takes longer than this is hung
+
+
+def _exit_if_not_stopped_within(seconds: float, log) -> None:
+    """A watchdog for the stop: if the process is still alive ``seconds`` after the first stop signal (a hung
+    shutdown or interpreter exit), log every thread's stack and exit with code 1, so a supervisor (systemd,
+    Docker, the demo) never waits on a daemon that will not stop. Stored data is safe: every write is a
+    committed transaction."""
+    import faulthandler
+    import os
+    import sys
+    import threading
+
+    def fire() -> None:
+        log.error("still not stopped %.1f s after the stop signal: thread stacks follow, exiting with code 1",
+                  seconds)
+        faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+        os._exit(1)
+
+    timer = threading.Timer(seconds, fire)
+    timer.daemon = True
+    timer.start()
+
+
 def run(args: argparse.Namespace) -> int:
     import logging
     import signal
@@ -51,10 +75,13 @@ def run(args: argparse.Namespace) -> int:
         print(f"semslam serve: {exc}", file=sys.stderr)
         return 2
     daemon = Daemon(settings)
+    stop_deadline_s = settings.daemon.shutdown_timeout_s + STOP_GRACE_S
 
     def on_signal(signum, _frame) -> None:
         if daemon.stopping:
             log.warning("signal %d again while stopping: still finishing the frame in hand", signum)
+        else:
+            _exit_if_not_stopped_within(stop_deadline_s, log)
         daemon.request_stop()
 
     signal.signal(signal.SIGTERM, on_signal)

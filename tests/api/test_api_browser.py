@@ -91,9 +91,13 @@ def browser():
 
 
 def _wait(drv, cond, timeout=30.0):
+    """Wait until ``cond(drv)`` is truthy. The viewer re-renders panels as data arrives, so an element found a
+    moment ago may be replaced: a stale (or not yet present) element means "not yet", not failure."""
+    from selenium.common.exceptions import NoSuchElementException, StaleElementReferenceException
     from selenium.webdriver.support.ui import WebDriverWait
 
-    return WebDriverWait(drv, timeout).until(cond)
+    return WebDriverWait(drv, timeout, ignored_exceptions=(NoSuchElementException, StaleElementReferenceException)
+                         ).until(cond)
 
 
 def _get(url: str):

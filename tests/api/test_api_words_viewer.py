@@ -33,8 +33,10 @@ def test_words_in_the_viewer(rw_store, browser, gen):  # noqa: F811 - the import
         browser.get(f"{srv.url}/?place={target}")
         _wait(browser, lambda d: d.find_element(By.ID, "detail-title").text.startswith(f"Place {target}"))
         detail = _get(f"{srv.url}/api/v1/places/{target}")
-        shown = [li.get_attribute("data-word") for li in browser.find_elements(By.CSS_SELECTOR, "#detail-words li")]
-        assert shown == [w["word"] for w in detail["word_scores"]] and shown
+        want = [w["word"] for w in detail["word_scores"]]
+        assert want
+        _wait(browser, lambda d: [li.get_attribute("data-word")
+                                  for li in d.find_elements(By.CSS_SELECTOR, "#detail-words li")] == want)
         assert browser.find_element(By.ID, "words-description").text == detail["description"]
         assert browser.find_element(By.ID, "words-count").text == f"from {detail['word_frames']} frame(s)"
         buttons = browser.find_elements(By.CSS_SELECTOR, "#detail-words button")

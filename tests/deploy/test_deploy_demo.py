@@ -131,7 +131,25 @@ def test_children_die_with_a_killed_demo(tmp_path):
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert wait_gone(str(work), 30.0) == []
+    t0 = time.monotonic()
+    left = wait_gone(str(work), 60.0)
+    print(f"children gone {time.monotonic() - t0:.1f} s after the demo was killed")
+    assert left == [], _survivors(left, work)
+
+
+def _survivors(pids: list[int], work: Path) -> str:
+    """What is still running (command lines) and the end of the demo's child logs: why it did not stop."""
+    out = []
+    for pid in pids:
+        try:
+            out.append(f"{pid}: " + Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode())
+        except OSError:
+            out.append(f"{pid}: (gone)")
+    for name in ("serve.log", "replay.log"):
+        log = work / name
+        if log.exists():
+            out.append(f"--- {name}:\n" + "\n".join(log.read_text(errors="replace").splitlines()[-30:]))
+    return "\n".join(out)
 
 
 @pytest.mark.slow
