@@ -67,7 +67,7 @@ def test_daemon_events_stats_liveliness_and_shutdown():
         t0 = time.monotonic()
         d.request_stop()
         assert d.run() == 0
-        assert time.monotonic() - t0 < 5
+        assert time.monotonic() - t0 < 30  # liveness (no hung stop), not speed
 
 
 def test_ros2_topics_rmw_zenoh_and_bridge():

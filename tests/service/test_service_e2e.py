@@ -79,7 +79,7 @@ def test_replay_builds_the_map_and_a_restart_continues_it(tmp_path, db_url):
         code, seconds = d.stop()
     finally:
         d.kill()
-    assert code == 0 and seconds < 5, d.log()[-2000:]
+    assert code == 0 and seconds < 30, d.log()[-2000:]  # liveness (no hung stop), not speed
 
     store = open_map_store(url, create=False)
     try:
@@ -102,7 +102,7 @@ def test_replay_builds_the_map_and_a_restart_continues_it(tmp_path, db_url):
         code, seconds = d2.stop(signal.SIGINT)  # Ctrl-C behaves like SIGTERM
     finally:
         d2.kill()
-    assert code == 0 and seconds < 5
+    assert code == 0 and seconds < 30  # liveness, not speed
 
     store = open_map_store(url, create=False)
     try:

@@ -82,25 +82,36 @@ def test_drop_newest_keeps_the_queue():
 
 
 def test_a_slow_robot_does_not_hold_up_another():
-    proc = FakeProcessor()
+    """While one robot's frame is held in processing, another robot's frame goes through a free worker: an
+    ordering check (the slow frame is still in hand when the fast one is done), not a timing one."""
+    import threading
+
+    class SlowRobot(FakeProcessor):
+        def __init__(self) -> None:
+            super().__init__()
+            self.slow_in_hand = threading.Event()
+            self.release_slow = threading.Event()
+
+        def process_frame(self, robot_id, image, seq, stamp, source=None):
+            if robot_id == "slow":
+                self.slow_in_hand.set()
+                self.release_slow.wait(10)
+            return super().process_frame(robot_id, image, seq, stamp, source)
+
+    proc = SlowRobot()
     q, stats = _queues(proc, queue_size=8, workers=2)
-    proc.gate.clear()
     q.start()
-    q.offer(_frame("slow", 0))
-    while not proc.active.get("slow"):
-        time.sleep(0.005)
-    proc.gate.set()  # the fake blocks all on one gate; instead make slow slow via delay
-    assert q.wait_idle(5)
-    proc.delay_s = 0.3
-    q.offer(_frame("slow", 1))
-    time.sleep(0.02)
-    proc.delay_s = 0.0
-    t0 = time.monotonic()
-    q.offer(_frame("fast", 0))
-    while not any(r == "fast" for r, _, _ in proc.calls):
-        time.sleep(0.002)
-        assert time.monotonic() - t0 < 5
-    assert time.monotonic() - t0 < 0.25  # did not wait for the 0.3 s frame of the other robot
+    try:
+        q.offer(_frame("slow", 0))
+        assert proc.slow_in_hand.wait(10)
+        q.offer(_frame("fast", 0))
+        deadline = time.monotonic() + 10
+        while not proc.calls and time.monotonic() < deadline:
+            time.sleep(0.005)
+        assert [r for r, _, _ in proc.calls] == ["fast"]  # done while the slow robot's frame is still in hand
+        assert not proc.release_slow.is_set()
+    finally:
+        proc.release_slow.set()
     q.wait_idle(5)
     q.stop()
 
