@@ -11,8 +11,10 @@ Topics (one set per robot, ``<robot>`` is the robot id):
 | ``/semslam/map/scene`` | foxglove.SceneUpdate | places as spheres, edges as lines (frame ``map``) |
 | ``/semslam/map/counts`` | JSON | places, frames, edges, robots |
 
-Place positions: the viewer's layout (``api.layout``, [0, 1]^2 scaled to ``scale_m`` metres, y flipped so the
-picture reads as in the viewer from above).
+Place positions: where a place's reference frame has a robot pose (version-2 attachment, ROS 2 odometry, a bag's
+odometry topic), the pose's (x, y) in metres; places without one at the viewer's layout (``api.layout``, y
+flipped so the picture reads as in the viewer from above), scaled to ``scale_m`` metres or, beside posed places, to
+their extent and set to the right of them, so the two groups never mix coordinates.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from __future__ import annotations
 from typing import Any
 
 import networkx as nx
+import numpy as np
 
 from .layout import layout_with_spacing
 
@@ -61,11 +64,36 @@ def robot_colour(robot_id: str, robots: list[str]) -> tuple[float, float, float,
 
 
 def place_layout(graph: nx.Graph, scale_m: float = 50.0) -> tuple[dict[int, tuple[float, float]], float]:
-    """(place id -> (x, y) in metres in the ``map`` frame, sphere diameter in metres): the viewer's layout with y
-    pointing up, spheres 0.8 of the layout's minimum spacing so that no two touch."""
-    pos, spacing = layout_with_spacing(graph)
-    sphere = max(0.05, min(2.0, spacing * scale_m * 0.8)) if len(pos) > 1 else 1.0
-    return {p: (x * scale_m, (1.0 - y) * scale_m) for p, (x, y) in pos.items()}, sphere
+    """(place id -> (x, y) in metres in the ``map`` frame, sphere diameter in metres). Places whose reference
+    frame has a pose (node attributes ``pose_x`` / ``pose_y``) sit at it; the others at the viewer's layout with
+    y pointing up (``scale_m`` wide, or as wide as the posed places and to their right when there are some).
+    Spheres are 0.8 of the smallest distance between two places (at most 2 m, at least 5 cm)."""
+    posed = {p: (float(d["pose_x"]), float(d["pose_y"])) for p, d in graph.nodes(data=True)
+             if d.get("pose_x") is not None and d.get("pose_y") is not None}
+    rest = graph.subgraph([p for p in graph.nodes if p not in posed])
+    positions = dict(posed)
+    if len(rest):
+        pos, _spacing = layout_with_spacing(rest)
+        if posed:
+            xy = np.array(list(posed.values()))
+            lo, hi = xy.min(axis=0), xy.max(axis=0)
+            width = max(float((hi - lo).max()), 1.0)
+            x0, y0 = float(hi[0]) + 0.2 * width, float(lo[1])
+        else:
+            width, x0, y0 = scale_m, 0.0, 0.0
+        positions.update({p: (x0 + x * width, y0 + (1.0 - y) * width) for p, (x, y) in pos.items()})
+    return positions, _sphere_diameter(positions)
+
+
+def _sphere_diameter(positions: dict[int, tuple[float, float]]) -> float:
+    """0.8 of the smallest distance between two distinct positions (scipy's k-d tree), within [0.05, 2.0] m."""
+    from scipy.spatial import cKDTree
+
+    xy = np.unique(np.array(list(positions.values()), dtype=np.float64).reshape(-1, 2), axis=0)
+    if len(xy) < 2:
+        return 1.0
+    dist, _ = cKDTree(xy).query(xy, k=2)
+    return max(0.05, min(2.0, float(dist[:, 1].min()) * 0.8))
 
 
 def timestamp(stamp: float):

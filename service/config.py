@@ -472,7 +472,8 @@ class FoxgloveSettings(_Section):
     port: int = Field(8765, ge=0, le=65535, description="WebSocket port (0: any free port)")
     scene_interval_s: float = Field(2.0, gt=0, le=3600, description="publish the place graph scene and the counts "
                                     "at most this often (only when the map changed or a client subscribed)")
-    scale_m: float = Field(50.0, gt=0, description="the scene's extent in metres (the viewer's layout is scaled to it)")
+    scale_m: float = Field(50.0, gt=0, description="the extent in metres of the places without a pose (laid out "
+                           "as in the viewer)")
     message_backlog: int = Field(256, ge=1, le=100000, description="messages queued per client before the oldest "
                                  "are dropped (a slow client never holds up the daemon)")
 

@@ -82,6 +82,54 @@ def test_export_mcap(map_template, tmp_path, gen, capsys):
     assert "exists" in capsys.readouterr().err
 
 
+def test_places_sit_at_their_poses_and_the_rest_beside_them():
+    import networkx as nx
+
+    from api import foxglove_scene as fs
+
+    g = nx.MultiGraph()
+    poses = {1: (0.0, 0.0), 2: (4.0, 0.0), 3: (4.0, 3.0)}
+    for p, (x, y) in poses.items():
+        g.add_node(p, pose_x=x, pose_y=y)
+    for p in (4, 5, 6):
+        g.add_node(p, pose_x=None, pose_y=None)
+    g.add_edges_from([(1, 2), (2, 3), (3, 4), (4, 5), (5, 6)])
+    pos, sphere = fs.place_layout(g)
+    assert {p: pos[p] for p in poses} == poses  # the robot's odometry, in metres
+    assert all(pos[p][0] > 4.0 for p in (4, 5, 6))  # the places without a pose: to the right of the posed ones
+    xy = np.array(list(pos.values()))
+    gaps = np.hypot(*(xy[:, None] - xy[None]).transpose(2, 0, 1))[np.triu_indices(len(xy), 1)]
+    assert 0.05 <= sphere <= 0.8 * gaps.min() + 1e-9  # no two spheres touch
+    # no pose at all: the viewer's layout scaled to scale_m metres
+    bare = g.subgraph([4, 5, 6]).copy()
+    pos2, _ = fs.place_layout(bare, scale_m=10.0)
+    assert all(0.0 <= x <= 10.0 and 0.0 <= y <= 10.0 for x, y in pos2.values())
+
+
+def test_export_mcap_uses_frame_poses(map_template, tmp_path, gen):
+    import shutil
+
+    import sqlalchemy as sa
+
+    src, _ = map_template
+    db = tmp_path / "posed.db"
+    shutil.copy(src, db)
+    engine = sa.create_engine(f"sqlite:///{db}")
+    with engine.begin() as conn:
+        refs = conn.execute(sa.text("SELECT id, reference_frame_id FROM place ORDER BY id")).all()
+        for i, (_pid, fid) in enumerate(refs):
+            conn.execute(sa.text("UPDATE frame SET pose_x = :x, pose_y = :y, pose_z = 0, pose_yaw = 0 "
+                                 "WHERE id = :f"), {"x": 3.0 * i, "y": -1.5 * i, "f": fid})
+    engine.dispose()
+    out = tmp_path / "posed.mcap"
+    assert cli.main(["export", f"sqlite:///{db}", "--mcap", str(out)]) == 0
+    msgs, _ = _mcap_messages(out)
+    last = {e.id: e for e in [d for t, _, _, d in msgs if t == "/semslam/map/scene"][-1].entities}
+    for i, (pid, _fid) in enumerate(refs):
+        at = last[f"place/{pid}"].spheres[0].pose.position
+        assert (at.x, at.y) == pytest.approx((3.0 * i, -1.5 * i))
+
+
 class _FoxgloveClient:
     """The Foxglove WebSocket protocol from the client side (spec: foxglove/ws-protocol), on `websockets`."""
 
