@@ -168,12 +168,27 @@ def _query_model(request: Request) -> type[BaseModel] | None:
     return None
 
 
+def _refuse_unknown_parameters(request: Request) -> None:
+    """An API route refuses query parameters it does not take, as the Zenoh keys do (``unknown parameter(s)``):
+    a misspelt parameter on a mutation or a detail route is an error, never silently ignored. Routes with a
+    ``*Query`` model are left to the model (``extra="forbid"``)."""
+    if not request.query_params or not request.url.path.startswith(PREFIX) or _query_model(request) is not None:
+        return
+    dependant = getattr(request.scope.get("route"), "dependant", None)
+    declared = {f.alias for f in getattr(dependant, "query_params", ())}
+    unknown = sorted(set(request.query_params) - declared)
+    if unknown:
+        takes = f"it takes {', '.join(sorted(declared))}" if declared else "this route takes none"
+        raise BadRequest(f"unknown parameter(s) {', '.join(unknown)}: {takes}")
+
+
 def create_app(queries: MapQueries, settings: Any = None) -> FastAPI:
     """The FastAPI application serving ``queries`` (``settings`` is accepted for symmetry with ``HttpServer``;
     limits and the token are the query layer's)."""
     app = FastAPI(title="semslam map API", version=API_VERSION, docs_url=None, redoc_url=None,
                   description="Places, place graph, paths, loop-closure lookup and operator edits of a semslam map. "
-                              "The same queries are served over Zenoh under semslam/v1/map/**.")
+                              "The same queries are served over Zenoh under semslam/v1/map/**.",
+                  dependencies=[Depends(_refuse_unknown_parameters)])
     app.state.queries = queries
     app.router.route_class = LimitedRoute
 

@@ -361,6 +361,22 @@ def test_label_bad_body(rw_client, gen, body, message):
     assert r.status_code == 400 and r.json() == err(400, "bad_request", message)
 
 
+def test_routes_without_parameters_refuse_unknown_ones(rw_client, rw_store, gen):
+    """As over Zenoh: a parameter a route does not take is a 400 naming it, never silently ignored (a misspelt
+    option on a mutation must not look as if it had been applied)."""
+    p = gen.places[0]
+    before = rw_store.get_place(p).label
+    r = rw_client.put(f"/api/v1/places/{p}/label?force=1", json={"label": "x"}, headers=AUTH)
+    assert r.status_code == 400
+    assert r.json() == err(400, "bad_request", "unknown parameter(s) force: this route takes none")
+    assert rw_store.get_place(p).label == before  # nothing applied
+    r = rw_client.get(f"/api/v1/places/{p}?verbose=true")
+    assert r.status_code == 400 and "unknown parameter(s) verbose" in r.json()["message"]
+    assert rw_client.get(f"/api/v1/places/{p}").status_code == 200
+    assert rw_client.get("/api/v1/places?limit=2").status_code == 200  # a route's own parameters still work
+    assert rw_client.get(f"/?place={p}").status_code == 200  # the viewer page reads its own (not an API route)
+
+
 def test_label_unknown_place_and_broken_json(rw_client):
     r = rw_client.put("/api/v1/places/5555/label", json={"label": "x"}, headers=AUTH)
     assert r.status_code == 404 and r.json() == err(404, "not_found", "no place 5555")
