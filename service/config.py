@@ -398,7 +398,8 @@ class IngestSettings(_Section):
 class DaemonSettings(_Section):
     """The `semslam serve` process."""
 
-    daemon_id: str | None = Field(None, description="liveliness token id; default: semslam-<host>-<pid>")
+    daemon_id: str | None = Field(None, description="liveliness token id ({host}: this host's name, so replicas "
+                                  "of one container image differ); default: semslam-<host>-<pid>")
     stats_log_interval_s: float = Field(30.0, ge=0.0, description="info log of the statistics every N s (0: off)")
     events_every_frame: bool = Field(
         True, description="publish an event for every processed frame, not only new places and revisits"
@@ -411,10 +412,21 @@ class DaemonSettings(_Section):
                       "the events)")
     localize_robots: list[str] = Field(default_factory=list,
                                        description="robots localized on the map while the others map (mode = map)")
+    assignment: str = Field("all", pattern="^(all|rendezvous|list)$",
+                            description="robots this daemon maps: all it receives; rendezvous: each robot by one of "
+                            "the live daemons matching peers (docs/daemon.md); list: those matching robots")
+    robots: list[str] = Field(default_factory=list, description="assignment = list: robot ids (glob patterns)")
+    peers: str = Field("*", description="assignment = rendezvous: glob over the live daemon ids that share the "
+                       "robots (all on one map)")
 
     @field_validator("daemon_id")
     @classmethod
     def _daemon_id(cls, value: str | None) -> str | None:
+        if value is not None and "{host}" in value:
+            import socket
+
+            host = re.sub(r"[^A-Za-z0-9_.\-]", "-", socket.gethostname())[:40].strip("-.") or "host"
+            value = value.replace("{host}", host)[:64]
         if value is not None and not ROBOT_ID_PATTERN.fullmatch(value):
             raise ValueError(f"daemon_id {value!r} must match {ROBOT_ID_PATTERN.pattern}")
         return value

@@ -2,8 +2,9 @@
 
 Threads (none of them ever calls into Zenoh from a Zenoh callback; every subscriber / queryable uses a channel):
 
-* the receive thread (``ingest.Receiver``): frame subscribers' callbacks only count and buffer; it checks +
-  enqueues; ``ros2_graph.Ros2Graph`` declares the rmw_zenoh liveliness tokens (ROS 2 graph presence);
+* the receive thread (``ingest.Receiver``): frame subscribers' callbacks only count and buffer (frames of robots
+  another daemon maps end there: ``service.assignment``); it checks + enqueues; ``ros2_graph.Ros2Graph``
+  declares the rmw_zenoh liveliness tokens (ROS 2 graph presence);
 * processing workers (``ingest.FrameQueues``): decode, ``Mapper.process_frame``, publish the event;
 * the stats thread: answers ``semslam/v1/stats`` from a snapshot of counters (no database, no mapper lock);
 * the map API (``api.zenoh_transport.ZenohQueryServer`` with its own workers, ``api.http_transport.HttpServer``);
@@ -25,6 +26,7 @@ import threading
 import time
 from typing import Any
 
+from service.assignment import Assignment
 from service.config import ROBOT_ID_PATTERN, Settings
 from service.ingest import FrameProcessor, FrameQueues, Receiver
 from service.stats import Stats
@@ -92,6 +94,7 @@ class Daemon:
         self._own_processor = processor is None
         self.session = None
         self.stats = Stats(self.daemon_id)
+        self.assignment = Assignment.from_settings(self.daemon_id, settings.daemon)
         self.queues: FrameQueues | None = None
         self.receiver: Receiver | None = None
         self.graph = None
@@ -128,12 +131,14 @@ class Daemon:
         log.info("zenoh %s session, listen %s, connect %s", s.zenoh.mode, s.zenoh.listen, s.zenoh.connect)
         self._start_stats()
         self._token = self.session.liveliness().declare_token(alive_key(self.daemon_id))
+        self.assignment.start(self.session)
         self._start_api()
         self._start_foxglove()
         self.queues = FrameQueues(self.processor, s.ingest, self.stats, on_outcome=self._publish_event,
-                                  on_reject=self._publish_rejected)
+                                  on_reject=self._publish_rejected, before_frame=self._before_frame)
         self.queues.start()
-        self.receiver = Receiver(self.session, self.queues, s.ingest, self.stats, seq_start=self._next_stored_seq)
+        self.receiver = Receiver(self.session, self.queues, s.ingest, self.stats, seq_start=self._next_stored_seq,
+                                 assignment=None if self.assignment.mode == "all" else self.assignment)
         self.receiver.start()
         if s.ingest.ros2_graph and any(t.transport == "rmw_zenoh" for t in s.ingest.ros2):
             from service.ros2_graph import Ros2Graph
@@ -162,6 +167,7 @@ class Daemon:
             try:
                 with query:
                     snap = self.stats.snapshot()
+                    snap["assignment"] = self.assignment.snapshot()
                     if self._zenoh_api is not None:
                         snap["api"] = self._zenoh_api.stats()
                     robot = dict(query.parameters).get("robot")
@@ -226,6 +232,14 @@ class Daemon:
                     self._publishers[rid] = pub
         pub.put(json.dumps(event_of(outcome, self.daemon_id, processing_ms, total_ms)))
 
+    def _before_frame(self, robot_id: str) -> None:
+        """A worker, before a robot's frame: a robot handed back to this daemon resumes from the map's state."""
+        if self.assignment.take_resume(robot_id):
+            resume = getattr(self.processor, "resume_robot", None)
+            if resume is not None:
+                log.info("robot %s is back: resuming from the map", robot_id)
+                resume(robot_id)
+
     def _next_stored_seq(self, robot_id: str) -> int:
         """After the robot's last stored sequence number (0 for a new robot): publishers that send no sequence
         numbers continue their numbering across daemon restarts (the revisit window is counted in them)."""
@@ -269,6 +283,13 @@ class Daemon:
             self.graph.stop()
         if self.receiver is not None:
             self.receiver.stop()
+        self.assignment.stop()
+        if self._token is not None:  # at once: the other daemons take this one's robots while it drains
+            try:
+                self._token.undeclare()
+            except Exception as exc:
+                log.debug("undeclare: %r", exc)
+            self._token = None
         if self._http is not None:
             self._http.stop()
         if self.foxglove is not None:

@@ -90,6 +90,7 @@ REJECT_REASONS = (
     "bad_robot_id",  # key chunk not a valid robot id
     "too_many_robots",  # above ingest.max_robots distinct robots
     "processing_failed",  # the mapper raised on a decoded frame (logged; the daemon goes on)
+    "duplicate_frame",  # the map already holds this frame, written by another daemon (a hand-over): not written
     "internal_error",  # an unexpected exception while checking a frame (a bug: logged with its traceback)
 )
 

@@ -35,6 +35,7 @@ import numpy as np
 
 from service import frame_decoding as fd
 from service import ros2_cdr
+from service.assignment import Assignment, DuplicateFrameError
 from service.config import ROBOT_ID_PATTERN, ROBOT_PLACEHOLDER, IngestSettings, Ros2TopicSettings
 from service.odometry import PoseTracks, odometry_key
 from service.stats import RobotStats, Stats
@@ -112,8 +113,9 @@ class FrameQueues:
 
     def __init__(self, processor: FrameProcessor, settings: IngestSettings, stats: Stats,
                  on_outcome: OutcomeHandler | None = None, reject_log: RateLimitedLog | None = None,
-                 on_reject: RejectHandler | None = None) -> None:
+                 on_reject: RejectHandler | None = None, before_frame: Callable[[str], None] | None = None) -> None:
         self.processor = processor
+        self.before_frame = before_frame  # called in the worker before each frame (the daemon: hand-over resume)
         self.settings = settings
         self.stats = stats
         self.on_outcome = on_outcome
@@ -247,7 +249,13 @@ class FrameQueues:
                         frame.robot_id, frame.source)
             return
         try:
+            if self.before_frame is not None:
+                self.before_frame(frame.robot_id)
             outcome = self._call_processor(frame, image)
+        except DuplicateFrameError as exc:  # another daemon wrote this frame first (a hand-over): refused, counted
+            self.stats.on_rejected(DuplicateFrameError.reason, frame.bucket)
+            self._fail_log.warning(DuplicateFrameError.reason, f"{frame.source}: {exc}")
+            return
         except Exception as exc:  # a mapper failure on one frame must not stop the daemon
             self.stats.on_rejected("processing_failed", frame.bucket)
             self._fail_log.warning(type(exc).__name__, f"processing {frame.source} failed: {exc!r}")
@@ -395,8 +403,9 @@ class Receiver:
     undeclares them (no new frames) and counts what is left in the buffer as dropped (``shutdown``)."""
 
     def __init__(self, session, queues: FrameQueues, settings: IngestSettings, stats: Stats,
-                 seq_start: Callable[[str], int] | None = None) -> None:
+                 seq_start: Callable[[str], int] | None = None, assignment: Assignment | None = None) -> None:
         self.session = session
+        self.assignment = assignment  # None: every robot (service.assignment: which robots this daemon maps)
         self.seq_start = seq_start  # first sequence number of a robot that sends none (default 0)
         self.queues = queues
         self.settings = settings
@@ -435,6 +444,9 @@ class Receiver:
             return
         bucket = self.stats.bucket_of(rid)
         self.stats.on_received(bucket)
+        if rid is not None and self.assignment is not None and not self.assignment.owns(rid):
+            self.stats.on_not_assigned(bucket)  # another daemon maps this robot
+            return
         with self._cond:
             if self._closed:
                 why = "shutdown"

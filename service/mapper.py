@@ -62,6 +62,7 @@ from semslam_core.revisit_detector import KeyframeVectors, RevisitConfig, Revisi
 from semslam_core.semantic_descriptor import SemanticDescriptor, describe
 from semslam_core.verification import GeometryConfig
 from semslam_core.visual_vocabulary import VisualVocabulary
+from service.assignment import DuplicateFrameError
 from service.core_profile import art_record, check_art_record, core_config, core_profile
 from service.mapper_records import Candidate, FrameOutcome, Localization, LookupCandidate, RevisitMatch
 
@@ -368,6 +369,15 @@ class Mapper:
                             float(decision.similarity), plan.frame_id, plan.revisit, plan.candidates, timings,
                             plan.kind if plan.frame_id is not None else None)
 
+    def resume_robot(self, robot_id: str) -> None:
+        """Forget the robot's place, resolver and filter here: its next frame resumes from the map's robot state
+        (another daemon mapped it meanwhile; ``service.assignment``). Its session goes on."""
+        with self._robot_lock(robot_id), self._lock:
+            old = self._robots.pop(robot_id, None)
+            self.detector.reset_robot(robot_id)
+            if old is not None:
+                self._robot(robot_id).session_id = old.session_id
+
     def _robot_lock(self, robot_id: str) -> threading.Lock:
         with self._lock:
             lk = self._robot_locks.get(robot_id)
@@ -424,6 +434,9 @@ class Mapper:
                 self._write_turn.wait()
         try:
             with self.store.write() as w:
+                # at most once per frame across daemons (a hand-over): exact, after the map's write lock
+                if w.frame_stored(p.robot_id, p.seq, p.stamp, other_than_session=p.rob.session_id):
+                    raise DuplicateFrameError(f"robot {p.robot_id} frame {p.seq} is already in the map")
                 if p.rob.session_id is None:
                     p.rob.session_id = w.begin_session(p.robot_id, p.stamp)
                 if p.new_place:

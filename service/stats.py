@@ -2,12 +2,13 @@
 
 Accounting (one lock, so every ``snapshot()`` is exact)::
 
-    received == processed + rejected + dropped + queued        (globally, per robot, and for the unknown bucket)
+    received == processed + rejected + dropped + not_assigned + queued   (globally, per robot, unknown bucket)
 
 ``received`` is counted in the Zenoh callback, before any buffer can drop the sample. ``queued`` is every sample
 received but not yet at an end: in the receive buffer, in a robot queue, or in a worker's hands (being decoded or
 mapped). Each sample ends exactly once, as processed, rejected (by reason) or dropped (by reason), in the bucket it
 was received in; ``queued`` is that difference, so it is exact by construction, also during shutdown.
+``not_assigned``: frames of robots another daemon maps (``service.assignment``), ended in the Zenoh callback.
 
 Buckets: a robot gets a slot (``robots[id]``) with its first valid frame; samples of ids without a slot (bad ids,
 unknown ids, one robot too many, the first frames of a new robot) count in the one ``unknown`` bucket, so garbage
@@ -70,6 +71,7 @@ class RobotStats:
     processed: int = 0
     dropped: int = 0
     rejected: int = 0
+    not_assigned: int = 0  # frames of this robot another daemon maps (service.assignment)
     last_seq: int | None = None  # of the last processed frame
     last_rx_seq: int | None = None  # the last sequence number received
     unseq: int = 0  # frames received since last_rx_seq whose own sequence number is unknown
@@ -84,11 +86,11 @@ class RobotStats:
 
     @property
     def queued(self) -> int:
-        return self.received - self.processed - self.rejected - self.dropped
+        return self.received - self.processed - self.rejected - self.dropped - self.not_assigned
 
     def counts(self) -> dict[str, int]:
         return {"received": self.received, "processed": self.processed, "rejected": self.rejected,
-                "dropped": self.dropped, "queued": self.queued}
+                "dropped": self.dropped, "not_assigned": self.not_assigned, "queued": self.queued}
 
 
 def _stamp(times: deque, now: float) -> None:
@@ -122,6 +124,7 @@ class Stats:
         self.dropped = Counter()  # by reason: receive_buffer, queue_full, memory_budget, shutdown
         self.rejected = Counter()  # by reason (frame_decoding.REJECT_REASONS)
         self.warnings = Counter()  # accepted with a fallback (e.g. an rmw attachment that did not parse)
+        self.not_assigned = 0  # frames of robots another daemon maps
         self.missing = 0
         self.seq_restarts = 0
         self.places_at_start = places_at_start
@@ -216,6 +219,14 @@ class Stats:
             self.dropped[why] += n
             bucket.dropped += n
 
+    def on_not_assigned(self, bucket: RobotStats) -> None:
+        """A frame of a robot another daemon maps: ends here; its sequence number counts as unknown (no
+        ``missing`` gap when the robot comes back)."""
+        with self._lock:
+            self.not_assigned += 1
+            bucket.not_assigned += 1
+            bucket.unseq += 1
+
     def on_warning(self, reason: str) -> None:
         with self._lock:
             self.warnings[reason] += 1
@@ -266,7 +277,8 @@ class Stats:
                 "dropped_total": dropped_total,
                 "rejected": dict(self.rejected),
                 "rejected_total": rejected_total,
-                "queued": self.received - self.processed - dropped_total - rejected_total,
+                "not_assigned": self.not_assigned,
+                "queued": self.received - self.processed - dropped_total - rejected_total - self.not_assigned,
                 "failed": self.rejected.get("processing_failed", 0),
                 "warnings": dict(self.warnings),
                 "missing": self.missing,
@@ -286,10 +298,11 @@ class Stats:
     def log_line(self) -> str:
         s = self.snapshot()
         lat = s["latency_ms"]["processing"]
+        na = f" not_assigned={s['not_assigned']}" if s["not_assigned"] else ""
         return (
             f"received={s['received']} processed={s['processed']} dropped={s['dropped_total']}"
             f"{' ' + str(s['dropped']) if s['dropped'] else ''} "
             f"rejected={s['rejected_total']}{' ' + str(s['rejected']) if s['rejected'] else ''} "
-            f"queued={s['queued']} missing={s['missing']} places={s['places']} "
+            f"queued={s['queued']}{na} missing={s['missing']} places={s['places']} "
             f"revisits={s['revisits']} robots={len(s['robots'])} processing p50={lat['p50']} p99={lat['p99']} ms"
         )

@@ -258,6 +258,19 @@ class Writer:
         self._frame_places.add(place.id)
         return f.id
 
+    def frame_stored(self, robot_id: str, seq: int, stamp: float, *, other_than_session: int | None = None) -> bool:
+        """Whether the map holds a frame of ``robot_id`` with this sequence number and capture stamp written in an
+        open session (not ended: a daemon running, or killed) other than ``other_than_session``. Asked after the
+        change counter's row lock, so it is exact across processes: of two daemons writing the same frame, the
+        second sees the first's commit. Sessions ended by a clean stop do not count (a replay after a restart)."""
+        self._begin()
+        F, Sess = S.Frame, S.Session
+        q = (select(F.id).join(Sess, Sess.id == F.session_id)
+             .where(F.robot_id == robot_id, F.seq == int(seq), F.stamp == float(stamp), Sess.ended.is_(None)))
+        if other_than_session is not None:
+            q = q.where(F.session_id != other_than_session)
+        return self._s.execute(q.limit(1)).first() is not None
+
     # -- edges
     def add_edge(self, src: int, dst: int, kind: str, *, score: float | None = None, robot_id: str | None = None,
                  stamp: float | None = None, note: str | None = None) -> int:
