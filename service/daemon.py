@@ -156,9 +156,15 @@ class Daemon:
                                               name="semslam-stats", daemon=True)
         self._stats_thread.start()
 
+    #: a stats snapshot is reused for this long: a flood of stats queries costs one snapshot (~0.5 ms with 14
+    #: robots) per interval, not per query, so the queryable's channel never fills and never blocks the session
+    STATS_REUSE_S = 0.01
+
     def _serve_stats(self, handler) -> None:
         import zenoh
 
+        cached: tuple[float, dict, str] | None = None  # (monotonic time, snapshot, its JSON)
+        answered = snapshots = 0
         while True:
             try:
                 query = handler.recv()
@@ -166,14 +172,23 @@ class Daemon:
                 return
             try:
                 with query:
-                    snap = self.stats.snapshot()
-                    snap["assignment"] = self.assignment.snapshot()
-                    if self._zenoh_api is not None:
-                        snap["api"] = self._zenoh_api.stats()
+                    now = time.monotonic()
+                    if cached is None or now - cached[0] > self.STATS_REUSE_S:
+                        snap = self.stats.snapshot()
+                        snap["assignment"] = self.assignment.snapshot()
+                        if self._zenoh_api is not None:
+                            snap["api"] = self._zenoh_api.stats()
+                        snapshots += 1
+                        snap["stats_queries"] = {"answered": answered + 1, "snapshots": snapshots}
+                        cached = (now, snap, json.dumps(snap))
+                    answered += 1
                     robot = dict(query.parameters).get("robot")
                     if robot:
-                        snap["robots"] = {k: v for k, v in snap["robots"].items() if k == robot}
-                    query.reply(STATS_KEY, json.dumps(snap), encoding=zenoh.Encoding.APPLICATION_JSON)
+                        one = dict(cached[1], robots={k: v for k, v in cached[1]["robots"].items() if k == robot})
+                        body = json.dumps(one)
+                    else:
+                        body = cached[2]
+                    query.reply(STATS_KEY, body, encoding=zenoh.Encoding.APPLICATION_JSON)
             except Exception as exc:
                 log.warning("stats query failed: %r", exc)
 

@@ -150,3 +150,37 @@ def test_shutdown_answers_every_waiting_query():
             d.request_stop()
             d.run()
         store.close()
+
+
+def test_stats_flood_is_answered_and_frames_keep_flowing():
+    """Thousands of stats queries at once: each gets exactly one reply, snapshots are reused (the stats
+    queryable's channel never fills, so the session's network thread never blocks), every frame is processed."""
+    ep, store, proc, d = _daemon(0.0)
+    n = 3000
+    try:
+        with open_session(client_settings(ep)) as flood, open_session(client_settings(ep)) as robot:
+            pub = _publisher(robot, "r1")
+
+            def frames() -> None:
+                for seq in range(40):
+                    pub.put(JPEG, attachment=fd.pack_attachment(seq, 100.0 + seq))
+                    time.sleep(0.005)
+
+            sender = threading.Thread(target=frames)
+            sender.start()
+            handlers = [flood.get(STATS_KEY, timeout=30.0) for _ in range(n)]
+            sender.join(30)
+            replies = [list(h) for h in handlers]
+            assert all(len(rs) == 1 and rs[0].ok is not None for rs in replies)
+            deadline = time.monotonic() + 20
+            while len(proc.calls) < 40 and time.monotonic() < deadline:
+                time.sleep(0.05)
+            snap = _stats(robot)
+            assert snap["processed"] == 40 and snap["dropped_total"] == 0, snap
+            counts = snap["stats_queries"]
+            print(f"\n{n} stats queries: {counts}")
+            assert counts["answered"] >= n and counts["snapshots"] < counts["answered"], counts
+    finally:
+        d.request_stop()
+        d.run()
+        store.close()
