@@ -18,6 +18,7 @@ from semslam_core.pipeline import CoreConfig
 log = logging.getLogger(__name__)
 
 ART_SIGNATURE_KEY, ART_PROFILE_KEY = "signature", "core_profile"
+ADOPTED_FROM = "adopted_from"  # the owner whose state this one started from (storage.owners.copy_owner)
 #: what a stored ART state without a record was learned from: the only signature before profiles existed
 LEGACY_SIGNATURE = {"tamura_scope": "frame", "directionality": "tamura", "calibration": "ranges"}
 

@@ -120,9 +120,10 @@ class Daemon:
             log.info("map store: %s%s", s.storage.database_url, " (read-only: localize mode)"
                      if s.daemon.mode == "localize" else "")
         if self.processor is None:
+            from service.map_owner import claim_owner
             from service.mapper import Mapper
 
-            self.processor = Mapper(self.store, s)
+            self.processor = Mapper(self.store, s, owner=claim_owner(self.store, s, self.daemon_id))
         try:
             self.stats.places_at_start = int(self.store.count_places())
         except Exception as exc:  # a store without count_places (fakes)

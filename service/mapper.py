@@ -44,10 +44,8 @@ from semslam_core.patch_grid import check_frame, patch_view, to_bgr_uint8
 from semslam_core.patch_memory import PatchMemory, PatchRecord
 from semslam_core.patch_signature import patch_signatures
 from semslam_core.pipeline import FrameDescription, SemanticPipeline
-from semslam_core.place_recognition import FilterConfig
 from semslam_core.place_words import analysis_image, as_dict, frame_words
 from semslam_core.retrieval_descriptor import (
-    FeatureConfig,
     FeatureExtractor,
     Features,
     dense_from_bytes,
@@ -57,21 +55,25 @@ from semslam_core.retrieval_descriptor import (
     terms_from_bytes,
     terms_to_bytes,
 )
-from semslam_core.retrieval_index import ChannelWeights
-from semslam_core.revisit_detector import KeyframeVectors, RevisitConfig, RevisitDetector
+from semslam_core.revisit_detector import KeyframeVectors, RevisitDetector
 from semslam_core.semantic_descriptor import SemanticDescriptor, describe
-from semslam_core.verification import GeometryConfig
 from semslam_core.visual_vocabulary import VisualVocabulary
 from service.assignment import DuplicateFrameError
-from service.core_profile import art_record, check_art_record, core_config, core_profile
+from service.core_profile import ADOPTED_FROM, art_record, check_art_record, core_config, core_profile
+from service.mapper_index import (
+    CH_GRADIENT,
+    CH_HOG,
+    CH_LAYOUT,
+    CH_META,
+    CH_ORB,
+    CH_WORDS,
+    VOCABULARY_SUFFIX,
+    revisit_config,
+)
 from service.mapper_records import Candidate, FrameOutcome, Localization, LookupCandidate, RevisitMatch
 
 log = logging.getLogger(__name__)
 
-#: retrieval vector channels stored per keyframe (FrameRecord.vectors)
-CH_ORB, CH_WORDS, CH_GRADIENT, CH_LAYOUT, CH_META = "orb", "words", "gradient", "layout", "meta"
-CH_HOG = "hog"  # float16; maps made before this channel have none: it is then absent from their rows' fusion
-VOCABULARY_SUFFIX = ":orb-vocabulary"
 
 
 @dataclass
@@ -133,30 +135,6 @@ class _Robot:
     last_seq: int | None = None
 
 
-def revisit_config(settings) -> RevisitConfig:
-    r = settings.revisit
-    base = RevisitConfig()
-    return RevisitConfig(
-        features=FeatureConfig(target_width=r.orb_width, n_features=r.orb_features),
-        geometry=GeometryConfig(model=r.geometric_model, ransac_threshold=r.ransac_threshold),
-        filter=FilterConfig(gamma=r.gamma, max_step=r.max_step, threshold=r.threshold,
-                            step_weights=_step_weights(r.max_step, base.filter.step_weights)),
-        weights=ChannelWeights(r.words_weight, r.gradient_weight, r.layout_weight, r.hog_weight,
-                               sparse_stats=r.sparse_stats),
-        lookup_weights=ChannelWeights(r.lookup_words_weight, r.lookup_gradient_weight, r.lookup_layout_weight,
-                                      r.lookup_hog_weight, sparse_stats="shared"),
-        new_word_distance=r.new_word_distance, max_words=r.max_words, recent_window=r.recent_window,
-        retrieve_k=r.retrieve_k, verify_top=r.verify_top, semantic_weight=r.semantic_weight,
-        cache_size=r.cache_size, stationary_similarity=r.stationary_similarity)
-
-
-def _step_weights(max_step: int, default: tuple[float, ...]) -> tuple[float, ...]:
-    if max_step + 1 == len(default):
-        return default
-    # |d| = 0 (the robot advanced as far as on the mapped route) is the most likely, the others half as likely
-    return tuple(1.0 if s == 0 else 0.5 for s in range(max_step + 1))
-
-
 class Mapper:
     def __init__(self, store, settings, *, owner: str = "default"):
         self.store = store
@@ -182,6 +160,9 @@ class Mapper:
         if art_state:
             check_art_record(art_state, self.core.signature, self.profile)
         self._art_record = art_record(self.core, self.profile)  # saved with every ART state
+        self.adopted_from = (art_state or {}).get(ADOPTED_FROM)  # service/map_owner.py
+        if self.adopted_from:
+            self._art_record[ADOPTED_FROM] = self.adopted_from
         self.memory = self._load_memory()
         self.pipeline = SemanticPipeline(self.core, art, self.memory)
         voc_state = store.load_art_state(owner + VOCABULARY_SUFFIX)

@@ -16,6 +16,7 @@ from .records import (
     SchemaVersionError,
     SessionRecord,
     StorageError,
+    StoredStateError,
 )
 from .schema import EDGE_KINDS, FRAME_KINDS, SCHEMA_VERSION, WORD_STATES
 from .store import MapStore, open_map_store, open_map_store_from
@@ -38,6 +39,7 @@ __all__ = [
     "SchemaVersionError",
     "SessionRecord",
     "StorageError",
+    "StoredStateError",
     "Writer",
     "open_map_store",
     "open_map_store_from",

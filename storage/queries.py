@@ -35,8 +35,9 @@ from .records import (
     RobotState,
     SessionRecord,
     StorageError,
+    StoredStateError,
 )
-from .state_codec import join_state
+from .state_codec import StateFormatError, join_state
 
 _READ_RETRIES = 5
 
@@ -283,7 +284,8 @@ class MapReads:
         return self._read(q)
 
     def load_art_state(self, owner: str = "default") -> dict[str, Any] | None:
-        """The last saved Fuzzy ART state of ``owner`` (exactly as saved), None if none was saved."""
+        """The last saved Fuzzy ART state of ``owner`` (exactly as saved), None if none was saved.
+        ``StoredStateError`` (naming the owner and the array) when its row blocks do not match its skeleton."""
         def q(s: OrmSession):
             meta = s.get(S.ArtMeta, owner)
             if meta is None:
@@ -293,7 +295,11 @@ class MapReads:
                              .order_by(S.ArtRow.name, S.ArtRow.row))
             for name, data in rows:
                 blocks.setdefault(name, []).append(bytes(data))
-            return join_state(meta.state, blocks)
+            try:
+                return join_state(meta.state, blocks)
+            except StateFormatError as exc:
+                raise StoredStateError(f"{self.url}: the stored state of owner {owner!r} is inconsistent: {exc}"
+                                       ) from None
         return self._read(q)
 
     def load_patch_memory(self, owner: str = "default") -> dict[int, PatchEntry]:

@@ -21,6 +21,11 @@ class SchemaVersionError(StorageError):
         self.outdated = outdated
 
 
+class StoredStateError(StorageError, ValueError):
+    """A stored state (Fuzzy ART network, vocabulary, patch memory) does not match its recorded shape or format;
+    the message names the owner, the array and what was expected (instead of a numpy reshape error)."""
+
+
 class NotFoundError(StorageError, KeyError):
     """A place / frame / edge id that is not in the map."""
 

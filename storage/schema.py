@@ -206,6 +206,8 @@ class ArtMeta(Base):
     owner: Mapped[str] = mapped_column(String(128), primary_key=True)
     state: Mapped[dict[str, Any]] = mapped_column(JSON)  # the state with arrays replaced by references
     saved_at: Mapped[float] = mapped_column(Float)
+    #: saves of this owner so far (revision 0004): a writer whose cached rows are older re-reads them first
+    generation: Mapped[int] = mapped_column(BigInteger, default=0, server_default="0")
 
 
 class ArtRow(Base):

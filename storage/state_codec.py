@@ -91,16 +91,44 @@ def split_state(state: dict[str, Any]) -> tuple[dict[str, Any], dict[str, ArrayB
     return walk(state, ""), arrays
 
 
+class StateFormatError(ValueError):
+    """A stored state does not match its own description (skeleton): an array's blocks are missing, extra or of
+    the wrong size, or the reference itself is malformed. The message names the array and what was expected."""
+
+
+def _join_array(ref: dict[str, Any], blocks: list[bytes]) -> np.ndarray:
+    name = ref.get(MARK)
+    try:
+        dtype = np.dtype(ref["dtype"])
+        shape = tuple(int(n) for n in ref["shape"])
+        block_rows = int(ref.get("block_rows") or 0)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise StateFormatError(f"array {name!r}: malformed reference {ref!r} ({exc})") from None
+    if any(n < 0 for n in shape) or not shape:
+        raise StateFormatError(f"array {name!r}: bad shape {list(shape)}")
+    row_bytes = dtype.itemsize * (int(np.prod(shape[1:])) if len(shape) > 1 else 1)
+    want = row_bytes * shape[0]
+    data = b"".join(blocks)
+    if len(data) != want:
+        raise StateFormatError(
+            f"array {name!r}: the skeleton says {dtype.str} {list(shape)} ({want} bytes), the stored row blocks "
+            f"hold {len(data)} bytes in {len(blocks)} block(s): the rows and the skeleton were written by "
+            "different saves")
+    if block_rows > 0 and shape[0] and len(blocks) != -(-shape[0] // block_rows):
+        raise StateFormatError(f"array {name!r}: {len(blocks)} stored block(s), {list(shape)} in blocks of "
+                               f"{block_rows} rows needs {-(-shape[0] // block_rows)}")
+    return np.frombuffer(data, dtype=dtype).reshape(shape).copy()
+
+
 def join_state(skeleton: dict[str, Any], blocks: dict[str, list[bytes]]) -> dict[str, Any]:
-    """Inverse of ``split_state``: ``blocks[name]`` are the stored blocks in row order."""
+    """Inverse of ``split_state``: ``blocks[name]`` are the stored blocks in row order. ``StateFormatError``
+    (naming the array) when an array's blocks do not add up to the shape its reference records."""
 
     def walk(obj: Any) -> Any:
         if isinstance(obj, dict):
             if MARK in obj:
-                name = obj[MARK]
-                data = b"".join(blocks.get(name, []))
-                arr = np.frombuffer(data, dtype=np.dtype(obj["dtype"])).reshape(obj["shape"]).copy()
-                return arr.tolist() if obj["as"] == "list" else arr
+                arr = _join_array(obj, blocks.get(obj[MARK], []))
+                return arr.tolist() if obj.get("as") == "list" else arr
             return {k: walk(v) for k, v in obj.items()}
         if isinstance(obj, list):
             return [walk(v) for v in obj]

@@ -35,6 +35,7 @@ from sqlalchemy.orm import sessionmaker
 
 from .engines import DEFAULT_BUSY_TIMEOUT_S, is_memory_sqlite, open_engines
 from .migrate import SOFTWARE, bring_to_head, check_complete, head, map_revision, outdated_message
+from .owners import OwnerLocks
 from .queries import MapReads
 from .records import SchemaVersionError, StorageError
 from .writer import Writer, _Batch
@@ -130,6 +131,7 @@ class MapStore(MapReads):
         self._graph_lock = threading.Lock()
         self._commit_listeners: list[Callable[[int], None]] = []
         self._art_cache: dict[str, dict[str, Any]] = {}
+        self._owner_locks = OwnerLocks(self)
         try:
             self._prepare(create)
         except (StorageError, SchemaVersionError):
@@ -149,6 +151,7 @@ class MapStore(MapReads):
         """Commit a pending batch, then release the connections."""
         if self._batch is not None:
             self.flush()
+        self._owner_locks.close()
         self._engines.dispose()
 
     def __enter__(self) -> MapStore:
@@ -306,6 +309,23 @@ class MapStore(MapReads):
                 stmt = stmt.on_conflict_do_nothing(index_elements=list(keys))
             self._stmt_cache[key] = stmt
         return stmt
+
+    # per-daemon state owners (storage.owners)
+    def lock_owner(self, owner: str) -> bool:
+        """Hold ``owner`` (ART state, patch memory) for this process until ``unlock_owner`` / ``close``; False when
+        another live process holds it (PostgreSQL advisory lock; SQLite: always True)."""
+        return self._owner_locks.acquire(owner)
+
+    def unlock_owner(self, owner: str) -> None:
+        self._owner_locks.release(owner)
+
+    def copy_owner_state(self, src: str, dst: str) -> bool:
+        """``dst`` starts from a copy of ``src``'s ART states and patch memory (one transaction) unless it has a
+        state already; True when copied (``storage.owners.copy_owner``)."""
+        from .owners import copy_owner
+
+        with self.write() as w:
+            return copy_owner(w, src, dst)
 
     # convenience: operator mutations as their own transactions
     def set_label(self, place_id: int, label: str | None) -> None:

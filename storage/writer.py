@@ -26,6 +26,7 @@ if TYPE_CHECKING:
     from .store import MapStore
 
 _SKELETON = "\0skeleton"  # key of the saved JSON skeleton in the per-owner ART cache (no array has this name)
+_GENERATION = "\0generation"  # key of the owner's generation that cache is the state of
 
 
 class _Batch:
@@ -315,19 +316,20 @@ class Writer:
     # -- memories
     def save_art_state(self, state: dict[str, Any], owner: str = "default") -> None:
         """Short-term memory: ``FuzzyART.to_state()`` of ``owner``. Arrays are stored in row blocks and only the
-        blocks that changed since the last save are rewritten, so saving every frame stays cheap."""
+        blocks that changed since the last save are rewritten, so saving every frame stays cheap.
+
+        "Changed" is judged against this process' copy of the last save, which is only trusted when the owner's
+        ``generation`` shows that nobody saved the owner since (each save takes the next generation, under the
+        change counter's lock): otherwise the stored blocks are read first. So two writers of one owner overwrite
+        each other's state (whole saves, last one wins) but never mix row blocks of two saves."""
         self._begin()
         skeleton, arrays = split_state(state)
+        A = S.ArtMeta
+        gen = self._s.execute(update(A).where(A.owner == owner).values(generation=A.generation + 1)
+                              .returning(A.generation)).scalar_one_or_none()
         cache = self._batch.art.get(owner) or self._store._art_cache.get(owner)
-        if cache is None:  # first save in this process: what the database holds
-            cache = {}
-            rows = self._s.execute(select(S.ArtRow.name, S.ArtRow.row, S.ArtRow.data)
-                                   .where(S.ArtRow.owner == owner).order_by(S.ArtRow.name, S.ArtRow.row))
-            for name, _row, data in rows:
-                cache.setdefault(name, []).append(bytes(data))
-            meta = self._s.get(S.ArtMeta, owner)
-            if meta is not None:
-                cache[_SKELETON] = meta.state
+        if cache is None or gen is None or cache.get(_GENERATION) != gen - 1:
+            cache = self._stored_art(owner)  # first save here, or another writer saved this owner since
         new_cache: dict[str, Any] = {}
         upserts: list[dict[str, Any]] = []
         for name, arr in arrays.items():
@@ -339,15 +341,33 @@ class Writer:
                 self._s.execute(delete(S.ArtRow).where(S.ArtRow.owner == owner, S.ArtRow.name == name,
                                                        S.ArtRow.row >= len(arr.blocks)))
             new_cache[name] = arr.blocks
-        for name in set(cache) - set(arrays) - {_SKELETON}:
+        for name in set(cache) - set(arrays) - {_SKELETON, _GENERATION}:
             self._s.execute(delete(S.ArtRow).where(S.ArtRow.owner == owner, S.ArtRow.name == name))
         for i in range(0, len(upserts), 500):
             self._upsert(S.ArtRow, upserts[i : i + 500], ["owner", "name", "row"], ["data"])
-        if cache.get(_SKELETON) != skeleton:  # the skeleton changes when an array changes shape
-            self._upsert(S.ArtMeta, [{"owner": owner, "state": skeleton, "saved_at": time.time()}], ["owner"],
-                         ["state", "saved_at"])
+        if gen is None:  # the owner's first save
+            gen = 1
+            self._upsert(S.ArtMeta, [{"owner": owner, "state": skeleton, "saved_at": time.time(),
+                                      "generation": gen}], ["owner"], ["state", "saved_at", "generation"])
+        elif cache.get(_SKELETON) != skeleton:  # the skeleton changes when an array changes shape
+            self._s.execute(update(A).where(A.owner == owner).values(state=skeleton, saved_at=time.time()))
         new_cache[_SKELETON] = skeleton
+        new_cache[_GENERATION] = gen
         self._art_pending[owner] = new_cache
+
+    def _stored_art(self, owner: str) -> dict[str, Any]:
+        """The owner's stored row blocks by array name (a missing row: None, so it is rewritten) and skeleton."""
+        cache: dict[str, Any] = {}
+        rows = self._s.execute(select(S.ArtRow.name, S.ArtRow.row, S.ArtRow.data).where(S.ArtRow.owner == owner))
+        for name, row, data in rows:
+            blocks = cache.setdefault(name, [])
+            if row >= len(blocks):
+                blocks.extend([None] * (row + 1 - len(blocks)))
+            blocks[row] = bytes(data)
+        skeleton = self._s.execute(select(S.ArtMeta.state).where(S.ArtMeta.owner == owner)).scalar_one_or_none()
+        if skeleton is not None:
+            cache[_SKELETON] = skeleton
+        return cache
 
     def upsert_patch(self, category: int, signature: np.ndarray, pixels: bytes, *, distance: float,
                      source_frame_id: int | None = None, source: str | None = None, owner: str = "default",

@@ -1,0 +1,62 @@
+"""Two daemons' Mappers writing one PostgreSQL map at once (issue 11, item 1): each keeps its ART network and
+patch memory under its own owner, and the map always reopens, whatever the interleaving."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from service.config import load_settings
+from service.mapper import Mapper
+from storage import open_map_store
+from tests.storage.conftest import _fresh_schema_url, pg_server  # noqa: F401  (the PostgreSQL fixture)
+
+REPO = Path(__file__).resolve().parents[2]
+pytestmark = pytest.mark.postgres
+
+
+def _start(url: str, daemon_id: str | None, robot: str, seed: int, frames: int) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    return subprocess.Popen([sys.executable, "-m", "tests.service._state_writer", url, daemon_id or "-", robot,
+                             str(seed), str(frames)], cwd=REPO, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def _owner(proc: subprocess.Popen) -> str:
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err[-3000:]
+    return json.loads(out.strip().splitlines()[-1])["owner"]
+
+
+def test_two_daemons_writing_at_once_never_break_the_map(pg_server):  # noqa: F811
+    url = _fresh_schema_url(pg_server)
+    # configured ids, unconfigured ones (the first takes `default`, the other falls back to its own id), mixed
+    rounds = [("d1", "d2"), (None, None), ("d1", "d2"), (None, "d2"), ("d1", None)]
+    owners: set[str] = set()
+    for k, (a, b) in enumerate(rounds):
+        pa, pb = _start(url, a, "rA", 10 + k, 10), _start(url, b, "rB", 20 + k, 10)
+        got = {_owner(pa), _owner(pb)}
+        assert len(got) == 2, f"round {k}: both daemons used owner {got}"
+        assert a is None or a in got and (b is None or b in got)
+        owners |= got
+        # restart each: the map opens, and every owner's state loads consistently
+        store = open_map_store(url)
+        try:
+            for owner in got:
+                m = Mapper(store, load_settings(storage={"frame_sample_every": 1}), owner=owner)
+                state = store.load_art_state(owner)
+                assert state is not None and m.pipeline.art.n_categories == len(state["counts"]) > 0
+        finally:
+            store.close()
+    assert {"d1", "d2", "default"} <= owners
+    store = open_map_store(url)
+    try:
+        assert store.count_frames() == 10 * 2 * len(rounds)
+        assert {r.robot_id for r in store.list_robots()} == {"rA", "rB"}
+    finally:
+        store.close()
