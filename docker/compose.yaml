@@ -5,6 +5,8 @@
 #
 # PostgreSQL instead of SQLite (a second daemon, semslam-postgres, on :8081):
 #   docker compose -f docker/compose.yaml --profile postgres up -d zenoh postgres semslam-postgres
+# N daemons on one PostgreSQL map (each robot mapped by one of them, handed over when one dies; HTTP on 8081-...):
+#   docker compose -f docker/compose.yaml --profile postgres up -d --scale semslam-postgres=3 zenoh postgres semslam-postgres
 # Robots (or `semslam replay`) connect to tcp/<host>:7447. Health: `docker compose ps` (semslam/v1/stats query);
 # the router's REST plugin also answers it: curl http://localhost:8000/semslam/v1/stats
 
@@ -84,10 +86,15 @@ services:
         condition: service_healthy
     environment:
       <<: *semslam-env
-      SEMSLAM_DAEMON__DAEMON_ID: semslam-postgres
+      # replicas (--scale): {host} is the container's host name (its id), so every replica has its own daemon id,
+      # and its health check finds it; the replicas share the robots by rendezvous hashing over their
+      # semslam/v1/alive tokens (peers: only them, not the SQLite daemon on the same router)
+      SEMSLAM_DAEMON__DAEMON_ID: semslam-postgres-{host}
+      SEMSLAM_DAEMON__ASSIGNMENT: rendezvous
+      SEMSLAM_DAEMON__PEERS: semslam-postgres-*
       SEMSLAM_STORAGE__DATABASE_URL: postgresql+psycopg://semslam:${POSTGRES_PASSWORD:-semslam}@postgres:5432/semslam
     ports:
-      - "8081:8080"
+      - "8081-8088:8080"  # one host port per replica, up to 8
 
 volumes:
   semslam-data:

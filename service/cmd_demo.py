@@ -49,8 +49,11 @@ def zenoh_client_config(endpoints: list[str]) -> str:
 def query_stats(session: Any, timeout: float = 3.0, daemon_id: str | None = None) -> list[dict]:
     """The JSON replies to ``semslam/v1/stats`` (one per daemon answering); replies that are errors or not JSON
     objects are skipped. With ``daemon_id``, only replies whose ``daemon_id`` field (if any) matches."""
-    out = []
-    for reply in session.get(STATS_KEY, timeout=timeout):
+    import zenoh
+
+    out = []  # every daemon's reply (replicas on one router): all queryables, no consolidation of the one key
+    for reply in session.get(STATS_KEY, timeout=timeout, target=zenoh.QueryTarget.ALL,
+                             consolidation=zenoh.ConsolidationMode.NONE):
         if reply.ok is None:
             continue
         try:

@@ -32,7 +32,7 @@ def _ports(service: dict) -> dict[int, int]:
     out = {}
     for p in service.get("ports", []):
         host, _, container = str(p).rpartition(":")
-        out[int(container.split("/")[0])] = int(host)
+        out[int(container.split("/")[0])] = int(host.split("-")[0])  # a range (replicas): its first port
     return out
 
 
