@@ -10,7 +10,8 @@ storage). OpenCV, BLAS and faiss run on one thread each. Sections (each prints i
   ART + semantic descriptor), vectors (visual words), revisit (index query + verification + filter), store
   (database + memories), total = decode + ``process_frame`` wall time. Yardstick: one OpenCV ORB extraction
   (500 features, defaults) on the same decoded frame, timed right after it (so machine load hits both alike).
-  Goal: total <= 3x ORB. Also lookup by JPEG / by frame id p50 / p99 (goal: JPEG p99 <= 2x ORB).
+  Goal: total <= 3x ORB. Also lookup by JPEG / by frame id p50 / p99 (goal: JPEG p99 <= 2x ORB), and a lookup's
+  thread CPU time against ORB's (less sensitive to the shared machine's load than wall time).
 * ``growth``: a ``--growth``-frame tour (default 2000): median total of the last 300 frames vs frames 100-399
   (goal <= 1.3x) and RSS growth per stored keyframe between frame 400 and the end (goal <= 5 KB).
 * ``synthetic``: the same frames through two mappers, one on an empty map and one whose retrieval index also
@@ -126,12 +127,13 @@ def stages(size: tuple[int, int], frames: int, lookups: int, seed: int) -> None:
         tm = mapped(mapper, jpegs, orb, lambda i, out: revisits.append(out.revisit is not None))
         wall = time.perf_counter() - t0
         rng = np.random.default_rng(seed)
-        by_image, orb_lookup = [], []
+        by_image, orb_lookup, cpu_image = [], [], []
         for i in rng.integers(0, len(jpegs), size=lookups):
-            t = time.perf_counter()
+            c, t = time.thread_time(), time.perf_counter()
             img = decode(jpegs[int(i)])
             mapper.lookup(image=img)
             by_image.append((time.perf_counter() - t) * 1e3)
+            cpu_image.append((time.thread_time() - c) * 1e3)
             orb_lookup.append(orb(img))
         fids = [int(f) for f in mapper.detector.keys]
         by_id = []
@@ -158,6 +160,9 @@ def stages(size: tuple[int, int], frames: int, lookups: int, seed: int) -> None:
     print(f"{w}x{h}: lookup by JPEG (decode included) p50 {_pct(by_image, 50):.1f} p99 {_pct(by_image, 99):.1f} ms "
           f"= {lk:.2f}x ORB p50 {_pct(orb_lookup, 50):.2f} (goal p99 <= 2x: {_met(lk <= 2)}); by frame id p50 "
           f"{_pct(by_id, 50):.1f} p99 {_pct(by_id, 99):.1f} ms")
+    orb_lk_cpu = _pct(orb.cpu[len(jpegs):], 50)
+    print(f"{w}x{h}: lookup by JPEG thread CPU time p50 {_pct(cpu_image, 50):.1f} p99 {_pct(cpu_image, 99):.1f} ms "
+          f"= {_pct(cpu_image, 99) / orb_lk_cpu:.2f}x ORB's {orb_lk_cpu:.2f} ms")
 
 
 def growth(size: tuple[int, int], frames: int, seed: int) -> None:

@@ -81,7 +81,7 @@ class _Prepared:
     """The per-frame work that touches no shared state, done before the mapper lock is taken."""
 
     image: np.ndarray
-    signatures: np.ndarray  # patch signatures (thesis 3.1.1)
+    signatures: np.ndarray | None  # patch signatures (thesis 3.1.1); None: not needed (lookups, _lookup_prepare)
     features: Features  # ORB keypoints
     gradient: np.ndarray | None  # gradient-grid retrieval vector
     hog: np.ndarray | None  # condition-robust regional gradient vector
@@ -253,7 +253,7 @@ class Mapper:
         return desc
 
     # ------------------------------------------------------------------ per frame
-    def _prepare(self, image: np.ndarray, thumbnail: bool, words: bool = False) -> _Prepared:
+    def _prepare(self, image: np.ndarray, thumbnail: bool, words: bool = False, signatures: bool = True) -> _Prepared:
         """Patch signatures, ORB features, gradient grid, thumbnail and (``words``) place words of a frame: pure
         functions of the image, computed outside the lock so that two robots' frames (or a lookup) overlap on two
         cores. The words' analysis image (160 px wide) is also the thumbnail's source at that width."""
@@ -262,7 +262,7 @@ class Mapper:
         ext = getattr(self._local, "extractor", None)
         if ext is None:
             ext = self._local.extractor = FeatureExtractor(self.rcfg.features)
-        sig = patch_signatures(image, self.core.grid, self.core.signature)
+        sig = patch_signatures(image, self.core.grid, self.core.signature) if signatures else None
         feats = ext.features(image)
         grad = ext.gradient(image)
         hog = ext.hog(image)
@@ -522,17 +522,14 @@ class Mapper:
         if (image is None) == (frame_id is None):
             raise ValueError("lookup needs exactly one of image or frame_id")
         if image is not None:
-            prep = self._prepare(image, thumbnail=False)  # outside the lock
+            prep = self._lookup_prepare(image)  # outside the lock
         else:
             rec = self.store.get_frame(int(frame_id), vectors=True, thumbnail=False)  # the store has its own locking
             vectors = self._stored_vectors(rec)
             exclude = int(frame_id)
         with self._lock:
             if image is not None:
-                desc = self._describe(prep.signatures, learn=False)
-                vectors = self.detector.vectors(prep.features, prep.gradient, desc.category_grid, desc.descriptor,
-                                                learn=False, nearest=prep.nearest, hog=prep.hog)
-                exclude = None
+                vectors, exclude = self._lookup_vectors(prep), None
             # the geometric check only for the k candidates asked for (the fused retrieval order decides the rest)
             ret = self.detector.begin_rank(vectors, exclude_key=exclude, verify_top=max(int(k), 1))
         self.detector.verify(vectors, ret)  # outside the lock
@@ -552,11 +549,9 @@ class Mapper:
         visual words, no place, no write. ``sequence``: the robot's own temporal filter accumulates evidence over
         its recent frames (``RevisitDetector.localize``); False: each frame alone, as a lookup."""
         t0 = time.perf_counter()
-        prep = self._prepare(image, thumbnail=False)  # outside the lock
+        prep = self._lookup_prepare(image)  # outside the lock
         with self._lock:
-            desc = self._describe(prep.signatures, learn=False)
-            vectors = self.detector.vectors(prep.features, prep.gradient, desc.category_grid, desc.descriptor,
-                                            learn=False, nearest=prep.nearest, hog=prep.hog)
+            vectors = self._lookup_vectors(prep)
             det = (self.detector.localize(robot_id, int(seq), vectors, k=k) if sequence
                    else self.detector.rank(vectors, k=k))
             thr = self.rcfg.filter.threshold
@@ -568,6 +563,15 @@ class Mapper:
         return Localization(robot_id, int(seq), float(stamp), best.place_id if best else None,
                             best.frame_id if best else None, best.score if best else None, verified, cands,
                             {"prepare": prep.ms, "total": (time.perf_counter() - t0) * 1e3}, revisit)
+
+    def _lookup_prepare(self, image: np.ndarray) -> _Prepared:  # signatures only if the ART layout / FIS weigh in
+        r = self.rcfg
+        return self._prepare(image, False, signatures=r.lookup_weights.layout > 0 or r.semantic_weight > 0)
+
+    def _lookup_vectors(self, prep: _Prepared) -> KeyframeVectors:  # mapper lock held, nothing learned
+        desc = self._describe(prep.signatures, learn=False) if prep.signatures is not None else None
+        return self.detector.vectors(prep.features, prep.gradient, desc and desc.category_grid,
+                                     desc and desc.descriptor, learn=False, nearest=prep.nearest, hog=prep.hog)
 
     def _stored_vectors(self, rec) -> KeyframeVectors:
         v = rec.vectors

@@ -191,3 +191,31 @@ def test_lock_free_preparation_matches_the_pipeline():
     np.testing.assert_array_equal(v.layout, w.layout)
     assert prep.thumbnail is not None and prep.thumbnail[:2] == b"\xff\xd8"
     mapper.close()
+
+
+def test_lookup_skips_the_semantic_description_it_does_not_weigh(monkeypatch):
+    """With the default lookup weights (ART layout 0, FIS similarity 0) a lookup by image computes no patch
+    signatures, and ranks exactly as the full path (signatures -> ART categories -> layout terms) does."""
+    import service.mapper as mapper_mod
+
+    frames, _ = two_traversals(N)
+    mapper = Mapper(open_map_store("sqlite://"), _settings())
+    assert mapper.rcfg.lookup_weights.layout == 0 and mapper.rcfg.semantic_weight == 0
+    _run(mapper, frames[:N])
+    img = frames[N + 5]
+    prep = mapper._prepare(img, thumbnail=False)
+    desc = mapper._describe(prep.signatures, learn=False)
+    full = mapper.detector.vectors(prep.features, prep.gradient, desc.category_grid, desc.descriptor, learn=False,
+                                   nearest=prep.nearest, hog=prep.hog)
+    assert full.layout is not None and len(full.layout)
+    ref = mapper.detector.rank(full, k=3, verify_top=3)
+    calls = []
+    real = mapper_mod.patch_signatures
+    monkeypatch.setattr(mapper_mod, "patch_signatures", lambda *a, **kw: calls.append(1) or real(*a, **kw))
+    got = mapper.lookup(image=img, k=3)
+    assert calls == []
+    assert [(c.frame_id, c.score) for c in got] == [(c.key, c.score) for c in ref.candidates]
+    assert len(got) == 3
+    mapper.process_frame("r1", img, seq=N, stamp=float(N))  # mapping still describes the frame
+    assert calls == [1]
+    mapper.close()
