@@ -144,12 +144,23 @@ def test_two_robots_in_parallel_threads_keep_the_map_consistent(tmp_path):
     outs: dict[str, list] = {"a": [], "b": []}
     errors: list[BaseException] = []
 
+    lead = threading.Condition()  # b stays LEAD frames behind a, so a's frames are there to revisit (the two
+    LEAD = 5                      # threads still overlap: b's frame i runs while a's frame i + LEAD is mapped)
+
     def drive(robot: str, part: list) -> None:
         try:
             for i, f in enumerate(part):
+                if robot == "b":
+                    with lead:
+                        lead.wait_for(lambda i=i: len(outs["a"]) >= min(N, i + LEAD) or errors, timeout=120)
                 outs[robot].append(mapper.process_frame(robot, f, seq=i, stamp=float(i)))
+                if robot == "a":
+                    with lead:
+                        lead.notify_all()
         except BaseException as exc:  # pragma: no cover - reported below
             errors.append(exc)
+            with lead:
+                lead.notify_all()
 
     threads = [threading.Thread(target=drive, args=("a", frames[:N])),
                threading.Thread(target=drive, args=("b", frames[N:]))]
