@@ -10,7 +10,8 @@ import pytest
 from semslam_core.retrieval_descriptor import FeatureConfig, half_from_bytes, half_to_bytes, hog_blocks
 from semslam_core.retrieval_index import ChannelWeights, DenseChannel, Query, RetrievalIndex
 from service.config import load_settings
-from service.mapper import CH_HOG, Mapper
+from service.mapper import Mapper
+from service.mapper_index import CH_HOG
 from storage import open_map_store
 
 from .synth import two_traversals
