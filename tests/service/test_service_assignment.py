@@ -210,10 +210,11 @@ def test_a_frame_written_by_another_mapper_is_refused(tmp_path):
     try:
         m1, m2 = Mapper(s1, Settings()), Mapper(s2, Settings())
         for seq, img in enumerate(images[:3]):
-            m1.process_frame("r1", img, seq, 10.0 + seq)
+            last = m1.process_frame("r1", img, seq, 10.0 + seq)
         with pytest.raises(DuplicateFrameError):  # the hand-over overlap: the other daemon wrote seq 2 already
             m2.process_frame("r1", images[2], 2, 12.0)
-        m2.process_frame("r1", images[3], 3, 13.0)  # the next frame is the new owner's
+        out = m2.process_frame("r1", images[3], 3, 13.0)  # the next frame is the new owner's ...
+        assert (out.place_id, out.new_place) == (last.place_id, False)  # ... resumed at the robot's stored place
         m1.process_frame("r1", images[0], 0, 20.0)  # a publisher restart (seq again, new stamp): a new frame
         m1.process_frame("r1", images[0], 0, 20.0)  # the same daemon's session: as before (no check)
         m2.close()  # a clean stop ends m2's session: its frames may be sent again (a replay after a restart)
