@@ -303,6 +303,9 @@ class ApiInfo(_Out):
                                    "(busy: refused because too many were in progress)")
     pending: dict[str, int] = Field(default_factory=dict,
                                     description="queries in progress or waiting now, by class (query, lookup)")
+    daemon: dict[str, Any] | None = Field(None, description="this daemon's own counts (owner, places, keyframes, "
+                                          "revisits, frames, vocabulary, indexed) and its catch-up on other "
+                                          "daemons' writes (places / frames / edges / robots above: the map's)")
 
 
 # ----------------------------------------------------------------------------------------------- parameters

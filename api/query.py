@@ -187,6 +187,7 @@ class MapQueries:
             retry_after_s=float(_setting(settings, "busy_retry_after_s", 1.0)),
             log_interval_s=float(_setting(settings, "refusal_log_interval_s", 5.0)))
         self.patch_owner = str(getattr(mapper, "owner", None) or _setting(settings, "patch_owner", "default"))
+        self._map_info = getattr(mapper, "map_info", None)  # this daemon's own counts (service.mapper)
         self._lock = threading.Lock()
         self._refreshed = -1e9
         self._layout_cache: tuple[Any, tuple[dict[int, tuple[float, float]], float]] | None = None
@@ -235,7 +236,18 @@ class MapQueries:
                        art_categories=art_categories, core_profile=core_profile,
                        mutations_enabled=bool(self.api_token), lookup_available=callable(self._lookup),
                        max_lookup_image_bytes=self.max_image_bytes, max_body_bytes=self.max_body_bytes,
-                       errors=dict(sorted(self.counts.items())), pending=self.admission.pending_all())
+                       errors=dict(sorted(self.counts.items())), pending=self.admission.pending_all(),
+                       daemon=self._daemon_info())
+
+    def _daemon_info(self) -> dict | None:
+        """This daemon's own counts and catch-up figures beside the map's (None without a mapper)."""
+        if not callable(self._map_info):
+            return None
+        try:
+            info = self._map_info()
+        except Exception:  # never fail map/info over it
+            return None
+        return {**info.get("own", {}), "catch_up": info.get("catch_up")}
 
     def _art_summary(self) -> tuple[int, str | None]:
         """(categories, ``[core] profile``) of the stored Fuzzy ART network of ``patch_owner`` (read once per

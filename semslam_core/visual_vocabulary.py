@@ -6,9 +6,16 @@ nearest word is farther than ``new_word_distance`` bits and the vocabulary holds
 the descriptor becomes a new word. Words never move, so the word id of a stored keyframe stays valid for ever and
 the vocabulary's state is append-only (cheap to save every frame). ``max_words`` bounds the quantisation cost:
 once the vocabulary is full, descriptors only quantise.
+
+Shared by several processes (one map, several daemons: docs/revisits.md, "One vocabulary for the whole map"),
+each row also has a map-wide id (``ids``; -1 until the caller stored it): the words a process creates are handed
+out by ``take_new`` to be stored, given their ids by ``assign``; words other processes stored are appended with
+theirs by ``add_known``. Quantising returns row positions; ``global_ids`` turns them into map-wide ids.
 """
 
 from __future__ import annotations
+
+import threading
 
 import faiss
 import numpy as np
@@ -31,6 +38,11 @@ class VisualVocabulary:
         self._index = faiss.IndexBinaryFlat(8 * DESCRIPTOR_BYTES)
         self._words = np.zeros((0, DESCRIPTOR_BYTES), np.uint8)
         self._n = 0
+        self._ids = np.zeros(0, np.int64)  # map-wide id per row, -1: not stored yet
+        self._row_of: dict[int, int] = {}  # map-wide id -> row
+        self._claimed = 0  # rows before this were handed out by take_new (or are known)
+        self._retry: list[np.ndarray] = []  # rows handed out whose store failed
+        self._ids_lock = threading.Lock()  # assign() runs outside the caller's lock
 
     def __len__(self) -> int:
         return self._n
@@ -122,15 +134,83 @@ class VisualVocabulary:
         # vocabulary full: far descriptors keep their nearest word (if any)
         return ids
 
-    def _append(self, rows: np.ndarray) -> None:
+    def _append(self, rows: np.ndarray, ids: np.ndarray | None = None) -> None:
         need = self._n + len(rows)
         if need > len(self._words):
-            grown = np.zeros((max(need, 2 * len(self._words), 1024), DESCRIPTOR_BYTES), np.uint8)
+            cap = max(need, 2 * len(self._words), 1024)
+            grown = np.zeros((cap, DESCRIPTOR_BYTES), np.uint8)
             grown[: self._n] = self._words[: self._n]
             self._words = grown
+            with self._ids_lock:
+                gids = np.full(cap, -1, np.int64)
+                gids[: self._n] = self._ids[: self._n]
+                self._ids = gids
         self._words[self._n : need] = rows
+        if ids is not None:
+            with self._ids_lock:
+                self._ids[self._n : need] = ids
+                self._row_of.update(zip(ids.tolist(), range(self._n, need), strict=True))
         self._index.add(np.ascontiguousarray(rows))
         self._n = need
+
+    # ---- map-wide ids (several processes sharing one vocabulary)
+    @property
+    def ids(self) -> np.ndarray:
+        return self._ids[: self._n]
+
+    def add_known(self, ids: np.ndarray, descriptors: np.ndarray) -> int:
+        """Words stored by others (or loaded): appended with their map-wide ids, those already here skipped
+        (whatever ``max_words``: they are in the map). Returns how many were added."""
+        ids = np.asarray(ids, np.int64)
+        d = self._check(descriptors)
+        new = np.array([i not in self._row_of for i in ids.tolist()], bool)
+        if new.any():
+            start = self._n
+            self._append(d[new], ids[new])
+            if self._claimed == start:  # nothing of ours in between: known rows need no storing
+                self._claimed = self._n
+        return int(new.sum())
+
+    def take_new(self) -> tuple[np.ndarray, np.ndarray]:
+        """(rows, descriptors) of the words created here since the last call and not stored yet (plus those whose
+        store failed: ``release``): the caller stores them and ``assign``s their ids."""
+        rows = np.arange(self._claimed, self._n, dtype=np.int64)
+        self._claimed = self._n
+        if self._retry:
+            rows = np.concatenate([*self._retry, rows])
+            self._retry = []
+        with self._ids_lock:
+            rows = rows[self._ids[rows] < 0]
+        return rows, self._words[rows].copy()
+
+    def release(self, rows: np.ndarray) -> None:
+        """Rows from ``take_new`` that were not stored: handed out again by the next ``take_new``."""
+        if len(rows):
+            self._retry.append(np.asarray(rows, np.int64))
+
+    def assign(self, rows: np.ndarray, ids: np.ndarray) -> None:
+        """The map-wide ids the rows were stored under (thread-safe against quantising)."""
+        rows, ids = np.asarray(rows, np.int64), np.asarray(ids, np.int64)
+        with self._ids_lock:
+            self._ids[rows] = ids
+            self._row_of.update(zip(ids.tolist(), rows.tolist(), strict=True))
+
+    def unassign(self, rows: np.ndarray) -> None:
+        """Undo ``assign`` (the store that gave the ids rolled back): the rows are not stored again."""
+        rows = np.asarray(rows, np.int64)
+        with self._ids_lock:
+            for i in self._ids[rows].tolist():
+                self._row_of.pop(i, None)
+            self._ids[rows] = -1
+
+    def global_ids(self, rows: np.ndarray) -> np.ndarray:
+        """Map-wide ids of quantised rows (-1 stays -1; so does a row not stored yet)."""
+        rows = np.asarray(rows, np.int64)
+        out = np.full(len(rows), -1, np.int64)
+        ok = rows >= 0
+        with self._ids_lock:
+            out[ok] = self._ids[rows[ok]]
+        return out
 
     def to_state(self) -> dict:
         return {"kind": "orb-vocabulary", "new_word_distance": self.new_word_distance, "max_words": self.max_words,

@@ -14,13 +14,16 @@ Per frame (one storage transaction):
    gets a ``traversal`` edge from the previous place;
 5. keyframes: every frame that starts a place or is a verified revisit, plus every ``storage.frame_sample_every``-th
    other frame (0: none), stored with their retrieval vectors and added to the retrieval index;
-6. short-term memory (ART state) and the visual vocabulary are saved (changed row blocks only), long-term memory
-   (patch memory) gets the best-fit patches of the categories the semantic description uses (thesis 3.1.2);
+6. short-term memory (ART state, this daemon's owner) is saved (changed row blocks only), the words the frame
+   created are appended to the map's vocabulary (``visual_word``, shared by every daemon: the frame's word ids
+   are map-wide), long-term memory (patch memory) gets the best-fit patches of the categories the semantic
+   description uses (thesis 3.1.2);
 7. place words: the frame's word scores (semslam_core.place_words, computed before the lock) are added to its
    place's (storage increments, whatever the frame's kind).
 
 On start the ART network, patch memory, visual vocabulary and retrieval index are restored from the store, and
-each robot's current place / reference frame from its robot state, so a restart continues the same map.
+each robot's current place / reference frame from its robot state, so a restart continues the same map;
+``follow()`` (the daemon) keeps index and vocabulary current with other daemons' writes (service/map_follow.py).
 One ART network and one map are shared by all robots; each robot has its own resolver, current place and
 temporal filter. Thread-safe: a robot's frames are processed one at a time; one internal lock guards the shared
 state (ART network, vocabulary, index, memories, robots) and is held only for the steps on it: what depends on
@@ -30,7 +33,6 @@ verification of the retrieved candidates and the database write (in decision ord
 
 from __future__ import annotations
 
-import json
 import logging
 import threading
 import time
@@ -45,31 +47,14 @@ from semslam_core.patch_memory import PatchMemory, PatchRecord
 from semslam_core.patch_signature import patch_signatures
 from semslam_core.pipeline import FrameDescription, SemanticPipeline
 from semslam_core.place_words import analysis_image, as_dict, frame_words
-from semslam_core.retrieval_descriptor import (
-    FeatureExtractor,
-    Features,
-    dense_from_bytes,
-    dense_to_bytes,
-    half_from_bytes,
-    half_to_bytes,
-    terms_from_bytes,
-    terms_to_bytes,
-)
+from semslam_core.retrieval_descriptor import FeatureExtractor, Features
 from semslam_core.revisit_detector import KeyframeVectors, RevisitDetector
 from semslam_core.semantic_descriptor import SemanticDescriptor, describe
 from semslam_core.visual_vocabulary import VisualVocabulary
 from service.assignment import DuplicateFrameError
 from service.core_profile import ADOPTED_FROM, art_record, check_art_record, core_config, core_profile
-from service.mapper_index import (
-    CH_GRADIENT,
-    CH_HOG,
-    CH_LAYOUT,
-    CH_META,
-    CH_ORB,
-    CH_WORDS,
-    VOCABULARY_SUFFIX,
-    revisit_config,
-)
+from service.map_follow import MapFollower
+from service.mapper_index import KeyframeCodec, restore_index, revisit_config
 from service.mapper_records import Candidate, FrameOutcome, Localization, LookupCandidate, RevisitMatch
 
 log = logging.getLogger(__name__)
@@ -114,8 +99,9 @@ class _Plan:
     keep: bool
     thumbnail: bytes | None
     patches: list  # (category, PatchRecord) whose best-fit patch changed
+    local_words: np.ndarray  # the frame's words as vocabulary rows (map-wide ids once stored: vectors.words)
     art_state: dict
-    vocabulary_state: dict | None
+    new_words: tuple  # (vocabulary rows, descriptors) of the words to store with this frame
     ticket: int
     words: dict[str, float] | None = None  # the frame's place words (added to its place with the write)
     pose: tuple[float, float, float, float] | None = None  # stored with the frame when it is kept
@@ -165,15 +151,18 @@ class Mapper:
             self._art_record[ADOPTED_FROM] = self.adopted_from
         self.memory = self._load_memory()
         self.pipeline = SemanticPipeline(self.core, art, self.memory)
-        voc_state = store.load_art_state(owner + VOCABULARY_SUFFIX)
-        vocabulary = VisualVocabulary.from_state(voc_state) if voc_state else None
+        vocabulary = VisualVocabulary(self.rcfg.new_word_distance, self.rcfg.max_words)
+        vocabulary.add_known(*store.words_after(-1))  # the map's vocabulary, shared by every daemon
         self.detector = RevisitDetector(self.rcfg, vocabulary, loader=self._load_keyframe,
                                         fis=self.core.make_fis())
-        self._voc_saved = len(self.detector.vocabulary)
+        family = {owner} | ({self.adopted_from} if self.adopted_from else set())
+        self.codec = KeyframeCodec(owner, family, self.rcfg.features.hog_dim)
         self._place_of: dict[int, int] = {}
+        self._foreign: set[int] = set()  # keyframes of other owners' ART networks (their categories differ)
         self._robots: dict[str, _Robot] = {}
         self._descriptors: dict[int, SemanticDescriptor] = {}  # reference frame descriptors, by place
-        self._restore_index()
+        self._last_restored = restore_index(store, self.codec, self.detector, self._place_of, self._foreign)
+        self.follower: MapFollower | None = None
 
     # ------------------------------------------------------------------ restore
     def _load_memory(self) -> PatchMemory:
@@ -187,43 +176,28 @@ class Mapper:
                                 (e.source_frame_id, e.source)))
         return mem
 
-    def _restore_index(self) -> None:
-        """Rebuild the retrieval index from the stored keyframes' vectors, in frame-id order."""
-        chans = {}
-        for name in (CH_META, CH_WORDS, CH_GRADIENT, CH_LAYOUT, CH_HOG):
-            chans[name] = {fid: (pid, data) for fid, pid, data in self.store.iter_retrieval_vectors(name)}
-        robots, seqs, queries, fids = [], [], [], sorted(chans[CH_META])
-        for fid in fids:
-            pid, meta_b = chans[CH_META][fid]
-            meta = json.loads(meta_b.decode())
-            words = terms_from_bytes(chans[CH_WORDS][fid][1]) if fid in chans[CH_WORDS] else np.zeros(0, np.int64)
-            grad = dense_from_bytes(chans[CH_GRADIENT][fid][1]) if fid in chans[CH_GRADIENT] else None
-            layout = terms_from_bytes(chans[CH_LAYOUT][fid][1]) if fid in chans[CH_LAYOUT] else None
-            hog = self._hog_of(chans[CH_HOG][fid][1]) if fid in chans[CH_HOG] else None
-            robots.append(meta["robot"])
-            seqs.append(int(meta["seq"]))
-            queries.append(KeyframeVectors(Features.empty(), words, grad, layout, hog=hog).query())
-            self._place_of[fid] = pid
-        self.detector.restore(robots, seqs, fids, queries)
-        n = len(fids)
-        if n:
-            log.info("retrieval index restored: %d keyframes, %d visual words", n, len(self.detector.vocabulary))
+    def follow(self, **opts) -> MapFollower:
+        """Follow other daemons' writes to the map (service.map_follow): their keyframes become revisit candidates,
+        their words part of the vocabulary. The daemon calls it; single-process use needs none."""
+        if self.follower is None:
+            self.follower = MapFollower(self, self._last_restored, **opts).start()
+        return self.follower
 
-    def _hog_of(self, data: bytes) -> np.ndarray | None:
-        """A stored hog vector, None when absent or made with another ``hog_size`` / ``hog_cell`` (not comparable)."""
-        v = half_from_bytes(data)
-        return v if v is not None and len(v) == self.rcfg.features.hog_dim else None
+    def map_info(self) -> dict:
+        """This daemon's own counts, the map's (as last read by the follower) and the catch-up figures."""
+        f = self.follower
+        own = {"owner": self.owner, "keyframes": self.stats["keyframes"], "places": self.stats["places"],
+               "revisits": self.stats["revisits"], "frames": self.stats["frames"],
+               "vocabulary": len(self.detector.vocabulary), "indexed": len(self.detector)}
+        return {"own": own, "map": dict(f.map_counts) if f else {}, "catch_up": f.stats() if f else None}
 
     def _load_keyframe(self, frame_id: int):
         try:
             rec = self.store.get_frame(frame_id, vectors=True, thumbnail=False)
         except Exception:  # pruned meanwhile / unreadable: no geometric check for it
             return None
-        orb = rec.vectors.get(CH_ORB)
-        feats = Features.from_bytes(orb) if orb else Features.empty()
-        words = terms_from_bytes(rec.vectors[CH_WORDS]) if CH_WORDS in rec.vectors else np.zeros(0, np.int64)
-        desc = SemanticDescriptor.from_dict(rec.descriptor) if rec.descriptor else None
-        return feats, words, desc
+        v = self.codec.stored(rec)
+        return v.features, v.words, v.descriptor
 
     def _robot(self, robot_id: str) -> _Robot:
         r = self._robots.get(robot_id)
@@ -242,8 +216,8 @@ class Mapper:
             return self._descriptors[place_id]
         try:
             place = self.store.get_place(place_id)
-            if place.reference_frame_id is None:
-                return None
+            if place.reference_frame_id is None or place.reference_frame_id in self._foreign:
+                return None  # another owner's categories: the caller re-anchors on its own frame
             rec = self.store.get_frame(place.reference_frame_id, vectors=False, thumbnail=False)
         except Exception:
             return None
@@ -322,6 +296,8 @@ class Mapper:
                 decision = rob.resolver.update(desc.descriptor, desc.signatures)
                 vectors = self.detector.vectors(prep.features, prep.gradient, desc.category_grid, desc.descriptor,
                                                 learn=True, nearest=prep.nearest, hog=prep.hog)
+                local_words = vectors.words  # vocabulary rows -> map-wide ids (words new here: -1 until stored)
+                vectors.words = self.detector.vocabulary.global_ids(local_words)
                 t3 = clock()
                 ret = self.detector.begin_detect(robot_id, seq, vectors) if self.settings.revisit.enabled else None
             if ret is not None:
@@ -330,7 +306,8 @@ class Mapper:
             with self._lock:
                 t5 = clock()
                 det = self.detector.finish_detect(robot_id, seq, vectors, ret, k=5) if ret is not None else None
-                plan = self._plan(robot_id, rob, seq, stamp, source, desc, decision, vectors, det, prep, patches)
+                plan = self._plan(robot_id, rob, seq, stamp, source, desc, decision, vectors, det, prep, patches,
+                                  local_words)
                 plan.pose = pose
                 t6 = clock()
             self._write(plan)  # the database: outside the mapper lock, in decision order
@@ -366,7 +343,8 @@ class Mapper:
                 lk = self._robot_locks[robot_id] = threading.Lock()
             return lk
 
-    def _plan(self, robot_id, rob, seq, stamp, source, desc, decision, vectors, det, prep, patches) -> _Plan:
+    def _plan(self, robot_id, rob, seq, stamp, source, desc, decision, vectors, det, prep, patches,
+              local_words) -> _Plan:
         """The map decision for one frame (mapper lock held): revisit / new place / same place, whether it is kept,
         the patch-memory update and snapshots of the shared state the database write needs."""
         candidates = [Candidate(c.key, self._place_of.get(c.key, -1), c.score)
@@ -395,14 +373,10 @@ class Mapper:
         changed = self.memory.update(desc.category_grid, desc.signatures, patches, patch_source,
                                      used=desc.used_categories)
         patches_out = [(cat, self.memory.best(cat)) for cat in changed]
-        voc = None
-        if len(self.detector.vocabulary) != self._voc_saved:
-            voc = self.detector.vocabulary.to_state()
-            self._voc_saved = len(self.detector.vocabulary)
         plan = _Plan(robot_id, rob, int(seq), float(stamp), source, desc, decision, vectors, revisit, candidates,
-                     new_place, place_id, prev_place, edge, kind, keep, prep.thumbnail, patches_out,
-                     {**self.pipeline.art.to_state(), **self._art_record}, voc, self._ticket + 1, prep.words,
-                     patch_source=patch_source)
+                     new_place, place_id, prev_place, edge, kind, keep, prep.thumbnail, patches_out, local_words,
+                     {**self.pipeline.art.to_state(), **self._art_record}, self.detector.vocabulary.take_new(),
+                     self._ticket + 1, prep.words, patch_source=patch_source)
         self._ticket += 1  # last: a ticket taken is always written (or given up) by _write
         return plan
 
@@ -420,6 +394,7 @@ class Mapper:
                     raise DuplicateFrameError(f"robot {p.robot_id} frame {p.seq} is already in the map")
                 if p.rob.session_id is None:
                     p.rob.session_id = w.begin_session(p.robot_id, p.stamp)
+                self._store_words(w, p)
                 if p.new_place:
                     p.place_id = w.add_place(p.robot_id, p.stamp)
                     if p.prev_place is not None:
@@ -434,7 +409,7 @@ class Mapper:
                     rec = FrameRecord(robot_id=p.robot_id, seq=p.seq, stamp=p.stamp, place_id=p.place_id,
                                       session_id=p.rob.session_id, kind=p.kind, category_grid=d.category_grid,
                                       descriptor=d.descriptor.to_dict(),
-                                      vectors=self._vectors_bytes(p.robot_id, p.seq, p.vectors),
+                                      vectors=self.codec.encode(p.robot_id, p.seq, p.vectors),
                                       thumbnail=p.thumbnail, similarity=float(p.decision.similarity),
                                       source=p.source, pose=p.pose)
                     p.frame_id = w.add_frame(rec)
@@ -451,14 +426,13 @@ class Mapper:
                                        source_frame_id=None if src_frame in self._pruned else src_frame,
                                        source=src_name, owner=self.owner)
                 w.save_art_state(p.art_state, owner=self.owner)
-                if p.vocabulary_state is not None:
-                    w.save_art_state(p.vocabulary_state, owner=self.owner + VOCABULARY_SUFFIX)
             p.pruned = list(getattr(w, "pruned", []) or [])
             self._pruned.update(p.pruned)  # writes run in ticket order: the next write sees them
             p.written = True
         except BaseException:
-            if p.vocabulary_state is not None:
-                self._voc_saved = -1  # not stored: the next frame saves the vocabulary again
+            if len(p.new_words) > 2:
+                self.detector.vocabulary.unassign(p.new_words[0])
+            self.detector.vocabulary.release(p.new_words[0])  # not stored: the next frame stores them
             raise
         finally:
             with self._write_turn:
@@ -492,16 +466,16 @@ class Mapper:
         rob.last_seq = p.seq
         self.stats["frames"] += 1
 
-    def _vectors_bytes(self, robot_id: str, seq: int, v: KeyframeVectors) -> dict[str, bytes]:
-        out = {CH_META: json.dumps({"robot": robot_id, "seq": int(seq)}).encode(),
-               CH_ORB: v.features.to_bytes(), CH_WORDS: terms_to_bytes(v.words)}
-        if v.gradient is not None:
-            out[CH_GRADIENT] = dense_to_bytes(v.gradient)
-        if v.layout is not None:
-            out[CH_LAYOUT] = terms_to_bytes(v.layout)
-        if v.hog is not None:
-            out[CH_HOG] = half_to_bytes(v.hog)
-        return out
+    def _store_words(self, w, p: _Plan) -> None:
+        """The words this frame's decision (or an earlier one) created go into the map's vocabulary; the frame's
+        words become map-wide ids (``p.vectors.words``: what is stored and indexed)."""
+        rows, desc = p.new_words[:2]
+        if len(rows):
+            ids = w.add_words(desc, owner=self.owner)
+            p.new_words = (rows, desc, ids)
+            # now, before the commit: once committed, the follower must find them known (unassigned on failure)
+            self.detector.vocabulary.assign(rows, ids)
+        p.vectors.words = self.detector.vocabulary.global_ids(p.local_words)
 
     def _thumbnail(self, image: np.ndarray) -> bytes | None:
         width = self.settings.revisit.thumbnail_width
@@ -525,7 +499,7 @@ class Mapper:
             prep = self._lookup_prepare(image)  # outside the lock
         else:
             rec = self.store.get_frame(int(frame_id), vectors=True, thumbnail=False)  # the store has its own locking
-            vectors = self._stored_vectors(rec)
+            vectors = self.codec.stored(rec)
             exclude = int(frame_id)
         with self._lock:
             if image is not None:
@@ -570,20 +544,14 @@ class Mapper:
 
     def _lookup_vectors(self, prep: _Prepared) -> KeyframeVectors:  # mapper lock held, nothing learned
         desc = self._describe(prep.signatures, learn=False) if prep.signatures is not None else None
-        return self.detector.vectors(prep.features, prep.gradient, desc and desc.category_grid,
-                                     desc and desc.descriptor, learn=False, nearest=prep.nearest, hog=prep.hog)
-
-    def _stored_vectors(self, rec) -> KeyframeVectors:
-        v = rec.vectors
-        orb = v.get(CH_ORB)
-        return KeyframeVectors(Features.from_bytes(orb) if orb else Features.empty(),
-                               terms_from_bytes(v[CH_WORDS]) if CH_WORDS in v else np.zeros(0, np.int64),
-                               dense_from_bytes(v[CH_GRADIENT]) if CH_GRADIENT in v else None,
-                               terms_from_bytes(v[CH_LAYOUT]) if CH_LAYOUT in v else None,
-                               SemanticDescriptor.from_dict(rec.descriptor) if rec.descriptor else None,
-                               self._hog_of(v[CH_HOG]) if CH_HOG in v else None)
+        v = self.detector.vectors(prep.features, prep.gradient, desc and desc.category_grid,
+                                  desc and desc.descriptor, learn=False, nearest=prep.nearest, hog=prep.hog)
+        v.words = self.detector.vocabulary.global_ids(v.words)  # vocabulary rows -> map-wide word ids
+        return v
 
     def close(self) -> None:
+        if self.follower is not None:
+            self.follower.stop()
         with self._lock:
             sessions = [(rid, r.session_id) for rid, r in self._robots.items() if r.session_id is not None]
             if sessions:

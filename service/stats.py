@@ -133,6 +133,9 @@ class Stats:
         self.robots_expired = 0
         self.unknown = RobotStats(UNKNOWN)
         self.robots: dict[str, RobotStats] = {}
+        #: the mapper's view of the map (``Mapper.map_info``: own / map / catch_up, kept by its follower thread,
+        #: no database access here); None: ``places`` counts the places at start plus this daemon's new ones
+        self.map_view: Any = None
         self.processing_ms = LatencyWindow()
         self.receive_to_event_ms = LatencyWindow()
 
@@ -250,6 +253,23 @@ class Stats:
 
     # --- reading -------------------------------------------------------------------------------------------------
     def snapshot(self) -> dict[str, Any]:
+        view = None
+        if self.map_view is not None:
+            try:
+                view = self.map_view()
+            except Exception:  # a stats answer never fails over it
+                view = None
+        snap = self._snapshot()
+        if view:
+            mp = view.get("map") or {}
+            if "places" in mp:
+                snap["places"] = max(int(mp["places"]), snap["places"])  # the map's (others' places too)
+            snap["map"] = mp
+            snap["own"] = view.get("own")
+            snap["catch_up"] = view.get("catch_up")
+        return snap
+
+    def _snapshot(self) -> dict[str, Any]:
         now = time.monotonic()
         with self._lock:
             robots = {

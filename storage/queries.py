@@ -15,6 +15,7 @@ import time
 from collections.abc import Callable, Iterator
 from typing import Any
 
+import numpy as np
 from sqlalchemy import func, inspect, select, text
 from sqlalchemy.exc import DBAPIError, OperationalError
 from sqlalchemy.orm import Session as OrmSession
@@ -202,6 +203,39 @@ class MapReads:
             if len(rows) < batch:
                 return
             last = rows[-1][0]
+
+    def words_after(self, word_id: int = -1, *, limit: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The map's visual words with id > ``word_id``, by id: (ids int64, (n, 32) uint8 descriptors). Ids are
+        taken under the change counter's lock, so "after the last id I read" misses no committed word."""
+        def q(s: OrmSession):
+            stmt = (select(S.VisualWord.id, S.VisualWord.descriptor).where(S.VisualWord.id > int(word_id))
+                    .order_by(S.VisualWord.id))
+            return raw_rows(s.connection(), stmt if limit is None else stmt.limit(int(limit)))
+        rows = self._read(q)
+        ids = np.fromiter((r[0] for r in rows), np.int64, len(rows))
+        data = b"".join(bytes(r[1]) for r in rows)
+        if len(data) != 32 * len(rows):
+            raise StoredStateError(f"{self.url}: visual_word rows after id {word_id} are not 32-byte descriptors")
+        return ids, np.frombuffer(data, np.uint8).reshape(len(rows), 32).copy()
+
+    def keyframes_after(self, frame_id: int, channels: tuple[str, ...], *, limit: int = 2000
+                        ) -> list[tuple[int, int, dict[str, bytes]]]:
+        """Kept frames with id > ``frame_id`` that have a ``channels[0]`` vector (the first channel marks a
+        keyframe, e.g. ``meta``), by id, at most ``limit``: (frame id, place id, {channel: bytes} of those of
+        ``channels`` it has), in one read. Frame ids are taken under the change counter's lock, so following the
+        last id read misses no committed keyframe (other processes' keyframes: ``service.map_follow``)."""
+        def q(s: OrmSession):
+            V, F = S.FrameVector, S.Frame
+            keys = (select(V.frame_id).where(V.channel == channels[0], V.frame_id > int(frame_id))
+                    .order_by(V.frame_id).limit(int(limit)).subquery())
+            stmt = (select(V.frame_id, F.place_id, V.channel, V.data).join(F, F.id == V.frame_id)
+                    .where(V.frame_id.in_(select(keys.c.frame_id)), V.channel.in_(list(channels)))
+                    .order_by(V.frame_id))
+            return s.execute(stmt).all()
+        out: dict[int, tuple[int, dict[str, bytes]]] = {}
+        for fid, pid, ch, data in self._read(q):
+            out.setdefault(int(fid), (int(pid), {}))[1][ch] = bytes(data)
+        return [(fid, pid, vec) for fid, (pid, vec) in sorted(out.items())]
 
     def retrieval_channels(self) -> list[str]:
         return self._read(lambda s: sorted(s.scalars(select(S.FrameVector.channel).distinct())))

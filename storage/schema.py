@@ -21,6 +21,7 @@ Tables (after RTAB-Map's Node / Link / Admin split):
 | ``edge`` | traversal / revisit / operator edges between places (one row per unordered pair and kind) |
 | ``art_meta``, ``art_row`` | short-term memory: Fuzzy ART state per owner, arrays stored row by row |
 | ``patch_memory`` | long-term memory: per owner and category, the best-fit patch (signature, PNG pixels, source) |
+| ``visual_word`` | the map's visual vocabulary: append-only ORB words, ids from the database (revision 0005) |
 """
 
 from __future__ import annotations
@@ -229,6 +230,18 @@ class PatchMemoryRow(Base):
     source: Mapped[str | None] = mapped_column(String(1024), nullable=True)
     distance: Mapped[float] = mapped_column(Float)
     updated_at: Mapped[float] = mapped_column(Float)
+
+
+class VisualWord(Base):
+    """One visual word of the map's vocabulary (shared by every daemon): a 256-bit ORB descriptor. Rows are only
+    ever added; ``id`` is the word id stored in the keyframes' ``words`` vectors (revision 0005)."""
+
+    __tablename__ = "visual_word"
+    __table_args__ = {"sqlite_autoincrement": True}
+    id: Mapped[int] = mapped_column(_Id, Identity(), primary_key=True)
+    descriptor: Mapped[bytes] = mapped_column(LargeBinary)  # 32 bytes
+    created_by: Mapped[str | None] = mapped_column(String(128), nullable=True)  # owner of the daemon that added it
+    created_at: Mapped[float] = mapped_column(Float)
 
 
 TABLES = [t.name for t in Base.metadata.sorted_tables]

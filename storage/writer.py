@@ -14,7 +14,7 @@ from collections.abc import Iterable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from sqlalchemy import case, delete, func, select, update
+from sqlalchemy import case, delete, func, insert, select, update
 from sqlalchemy.orm import Session as OrmSession
 
 from . import schema as S  # noqa: N812  (S.Place, S.Frame, ... read like the tables)
@@ -25,7 +25,10 @@ from .state_codec import split_state
 if TYPE_CHECKING:
     from .store import MapStore
 
+WORD_BYTES = 32  # an ORB descriptor: 256 bits
 _SKELETON = "\0skeleton"  # key of the saved JSON skeleton in the per-owner ART cache (no array has this name)
+#: PostgreSQL NOTIFY channel of committed write transactions (payload: the rev); storage.follow listens
+NOTIFY_CHANNEL = "semslam_map"
 _GENERATION = "\0generation"  # key of the owner's generation that cache is the state of
 
 
@@ -83,7 +86,13 @@ class Writer:
             self.rev = int(self._s.execute(
                 update(S.ChangeCounter).where(S.ChangeCounter.id == 1)
                 .values(value=S.ChangeCounter.value + 1).returning(S.ChangeCounter.value)).scalar_one())
+            self._notify_rev()
         return self.rev
+
+    def _notify_rev(self) -> None:
+        """PostgreSQL: wake the daemons following this map (LISTEN ``semslam_map``) when the transaction commits."""
+        if self._store.dialect == "postgresql":
+            self._s.execute(select(func.pg_notify(NOTIFY_CHANNEL, str(self.rev))))
 
     def _finish(self) -> None:
         self._write_robot_updates()
@@ -384,6 +393,21 @@ class Writer:
             "pixels_type": pixels_type, "source_frame_id": source_frame_id, "source": source,
             "distance": float(distance), "updated_at": time.time()}], ["owner", "category"],
             ["signature", "pixels", "pixels_type", "source_frame_id", "source", "distance", "updated_at"])
+
+    # -- the map's visual vocabulary (shared by every daemon)
+    def add_words(self, descriptors: np.ndarray, *, owner: str | None = None) -> np.ndarray:
+        """Append visual words ((n, 32) uint8 ORB descriptors) to the map's vocabulary; returns their ids (int64,
+        in the order given), taken after the change counter's lock, so ids are in commit order across writers."""
+        self._begin()
+        d = np.ascontiguousarray(descriptors, dtype=np.uint8)
+        if d.ndim != 2 or d.shape[1] != WORD_BYTES:
+            raise ValueError(f"visual words are (n, {WORD_BYTES}) uint8 descriptors, got {d.shape}")
+        if len(d) == 0:
+            return np.zeros(0, np.int64)
+        now = time.time()
+        rows = [{"descriptor": row.tobytes(), "created_by": owner, "created_at": now} for row in d]
+        stmt = insert(S.VisualWord).returning(S.VisualWord.id, sort_by_parameter_order=True)
+        return np.fromiter((r[0] for r in self._s.execute(stmt, rows)), np.int64, len(rows))
 
     # -- retention
     def _prune(self, place_ids: Iterable[int] | None, keep_last: int) -> list[int]:

@@ -52,7 +52,8 @@ def test_info(client, gen, ro_store):
                     "edges": sum(len(v) for v in gen.edges.values()), "robots": 1, "art_categories": categories,
                     "core_profile": None, "mutations_enabled": True, "lookup_available": False,
                     "max_lookup_image_bytes": 200_000, "max_body_bytes": 65536,
-                    "errors": body["errors"], "pending": {"query": 1, "lookup": 0}}  # itself
+                    "errors": body["errors"], "pending": {"query": 1, "lookup": 0},  # itself
+                    "daemon": None}  # no mapper here: no daemon's own counts
 
 
 def test_places_list_and_filters(client, gen):

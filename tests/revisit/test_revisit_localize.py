@@ -43,8 +43,7 @@ def _counts(db):
     store = open_map_store(f"sqlite:///{db}", read_only=True)
     try:
         art = store.load_art_state()
-        voc = store.load_art_state("default:orb-vocabulary")
-        return store.stats(), len(art["weights"]), len(voc["words"])
+        return store.stats(), len(art["weights"]), len(store.words_after(-1)[0])  # the map's vocabulary
     finally:
         store.close()
 

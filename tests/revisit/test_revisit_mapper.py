@@ -176,8 +176,10 @@ def test_two_robots_in_parallel_threads_keep_the_map_consistent(tmp_path):
     assert sum(o.revisit is not None for o in outs["b"]) >= 1  # b drives a's route meanwhile
     art = store.load_art_state()
     np.testing.assert_array_equal(np.asarray(art["weights"]), np.asarray(mapper.pipeline.art.to_state()["weights"]))
-    voc = store.load_art_state("default:orb-vocabulary")
-    np.testing.assert_array_equal(np.asarray(voc["words"]), mapper.detector.vocabulary.words)
+    ids, words = store.words_after(-1)  # the map's vocabulary table: every word, with the ids the mapper uses
+    voc = mapper.detector.vocabulary
+    np.testing.assert_array_equal(words, voc.words)
+    np.testing.assert_array_equal(ids, voc.ids)
     for robot in ("a", "b"):
         assert store.robot_state(robot).last_place_id == outs[robot][-1].place_id
     mapper.close()
@@ -218,6 +220,7 @@ def test_lookup_skips_the_semantic_description_it_does_not_weigh(monkeypatch):
     desc = mapper._describe(prep.signatures, learn=False)
     full = mapper.detector.vectors(prep.features, prep.gradient, desc.category_grid, desc.descriptor, learn=False,
                                    nearest=prep.nearest, hog=prep.hog)
+    full.words = mapper.detector.vocabulary.global_ids(full.words)  # as the mapper does: map-wide word ids
     assert full.layout is not None and len(full.layout)
     ref = mapper.detector.rank(full, k=3, verify_top=3)
     calls = []

@@ -19,13 +19,13 @@ class DaemonProcess:
     """Starts ``python -m service.cli serve`` with a generated TOML file; ``stop()`` sends SIGTERM."""
 
     def __init__(self, workdir: Path, db_url: str, *, port: int | None = None, toml: str = "",
-                 daemon_id: str = "e2e") -> None:
+                 daemon_id: str = "e2e", storage: str = "") -> None:
         self.workdir = Path(workdir)
         self.port = port or free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
         self.config = self.workdir / f"semslam-{self.port}.toml"
         self.config.write_text(
-            f'[storage]\ndatabase_url = "{db_url}"\n\n'
+            f'[storage]\ndatabase_url = "{db_url}"\n{storage}\n'
             f'[zenoh]\nlisten = ["{self.endpoint}"]\n\n'
             f'[http]\nenabled = false\n\n'
             f'[daemon]\ndaemon_id = "{daemon_id}"\nstats_log_interval_s = 2.0\n\n' + toml

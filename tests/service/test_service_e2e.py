@@ -84,7 +84,7 @@ def test_replay_builds_the_map_and_a_restart_continues_it(tmp_path, db_url):
     store = open_map_store(url, create=False)
     try:
         assert store.count_places() == 2
-        art1 = store.load_art_state()
+        art1 = store.load_art_state("e2e")  # the daemon's owner: its daemon_id
         places1 = [p.id for p in store.list_places()]
         assert store.robot_state("r1").last_place_id == places1[-1]
     finally:
@@ -109,7 +109,7 @@ def test_replay_builds_the_map_and_a_restart_continues_it(tmp_path, db_url):
         places2 = [p.id for p in store.list_places()]
         assert places2[:2] == places1 and len(places2) == 3
         assert store.robot_state("r1").last_place_id == places2[-1]
-        art2 = store.load_art_state()
+        art2 = store.load_art_state("e2e")
     finally:
         store.close()
     # ART state resumed: the categories learnt before the restart are still there and kept counting
