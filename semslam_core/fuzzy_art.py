@@ -199,7 +199,11 @@ class FuzzyART:
         if int(state.get("version", -1)) != STATE_VERSION:
             raise ValueError(f"unsupported FuzzyART state version {state.get('version')!r}")
         art = cls(int(state["dim"]), float(state["vigilance"]), float(state["alpha"]), float(state["beta"]))
-        w = np.asarray(state["weights"], dtype=np.float64).reshape(-1, 2 * art.dim)
+        w = np.asarray(state["weights"], dtype=np.float64)
+        if w.size % (2 * art.dim) or (w.ndim == 2 and w.shape[1] != 2 * art.dim) or w.ndim > 2:
+            raise ValueError(f"FuzzyART state: weights of shape {list(w.shape)} are not (n, {2 * art.dim}) "
+                             f"for dim {art.dim}")
+        w = w.reshape(-1, 2 * art.dim)
         counts = np.asarray(state["counts"], dtype=np.int64).reshape(-1)
         if len(counts) != len(w):
             raise ValueError(f"FuzzyART state has {len(w)} weight rows but {len(counts)} counts")

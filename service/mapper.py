@@ -56,6 +56,7 @@ from service.core_profile import ADOPTED_FROM, art_record, check_art_record, cor
 from service.map_follow import MapFollower
 from service.mapper_index import KeyframeCodec, restore_index, revisit_config
 from service.mapper_records import Candidate, FrameOutcome, Localization, LookupCandidate, RevisitMatch
+from storage.records import StoredStateError
 
 log = logging.getLogger(__name__)
 
@@ -139,7 +140,11 @@ class Mapper:
         self.stats = {"frames": 0, "keyframes": 0, "places": 0, "revisits": 0, "errors": 0}
         self.profile = core_profile(settings)
         art_state = store.load_art_state(owner)
-        art = FuzzyART.from_state(art_state) if art_state else None
+        try:
+            art = FuzzyART.from_state(art_state) if art_state else None
+        except (ValueError, KeyError, TypeError) as exc:
+            raise StoredStateError(f"{store.url}: the stored ART state of owner {owner!r} is not a Fuzzy ART "
+                                   f"network this software reads: {exc}") from None
         if art is not None and art.dim != self.core.signature.dim:
             raise ValueError(f"stored ART network has dim {art.dim}, the configured signature has "
                              f"{self.core.signature.dim}: the map was made with other core settings")
@@ -156,7 +161,9 @@ class Mapper:
         self.detector = RevisitDetector(self.rcfg, vocabulary, loader=self._load_keyframe,
                                         fis=self.core.make_fis())
         family = {owner} | ({self.adopted_from} if self.adopted_from else set())
-        self.codec = KeyframeCodec(owner, family, self.rcfg.features.hog_dim)
+        cells = self.rcfg.features.gradient_cells
+        self.codec = KeyframeCodec(owner, family, self.rcfg.features.hog_dim,
+                                   cells[0] * cells[1] * self.rcfg.features.gradient_bins)
         self._place_of: dict[int, int] = {}
         self._foreign: set[int] = set()  # keyframes of other owners' ART networks (their categories differ)
         self._robots: dict[str, _Robot] = {}
@@ -169,8 +176,10 @@ class Mapper:
         mem = self.core.make_memory()
         for cat, e in self.store.load_patch_memory(self.owner).items():
             pixels = cv2.imdecode(np.frombuffer(e.pixels, np.uint8), cv2.IMREAD_UNCHANGED)
-            if pixels is None:
-                log.warning("patch memory: category %d has undecodable pixels; skipped", cat)
+            if pixels is None or len(e.signature) != self.core.signature.dim:
+                log.warning("patch memory of %s: category %d has %s; skipped", self.owner, cat,
+                            "undecodable pixels" if pixels is None else
+                            f"a {len(e.signature)}-d signature, not {self.core.signature.dim}-d")
                 continue
             mem.put(PatchRecord(int(cat), np.asarray(e.signature, np.float64), pixels, float(e.distance),
                                 (e.source_frame_id, e.source)))

@@ -69,10 +69,11 @@ class KeyframeCodec:
     """Retrieval vectors of a keyframe <-> stored bytes, for the Mapper of ``owner`` (``family``: the owners whose
     ART categories are this one's: itself and the owner its state was adopted from)."""
 
-    def __init__(self, owner: str, family: set[str], hog_dim: int):
+    def __init__(self, owner: str, family: set[str], hog_dim: int, gradient_dim: int | None = None):
         self.owner = owner
         self.family = set(family) | {owner}
         self.hog_dim = hog_dim
+        self.gradient_dim = gradient_dim
 
     def hog_of(self, data: bytes) -> np.ndarray | None:
         """A stored hog vector, None when absent or made with another ``hog_size`` / ``hog_cell``."""
@@ -94,9 +95,17 @@ class KeyframeCodec:
         """(meta, vectors for the index: no keypoints) of a stored keyframe's channels; another family's layout
         terms are left out."""
         meta = json.loads(vec[CH_META].decode())
+        if not isinstance(meta, dict) or not isinstance(meta.get("robot"), str):
+            raise ValueError(f"meta is not a keyframe record: {meta!r:.80}")
+        meta["seq"] = int(meta["seq"])
         mine = meta.get("owner", LEGACY_OWNER) in self.family
+        for name, size in ((CH_WORDS, 8), (CH_GRADIENT, 4), (CH_LAYOUT, 8), (CH_HOG, 2)):
+            if name in vec and len(vec[name]) % size:
+                raise ValueError(f"channel {name!r}: {len(vec[name])} bytes is not a whole number of values")
         words = terms_from_bytes(vec[CH_WORDS]) if CH_WORDS in vec else np.zeros(0, np.int64)
         grad = dense_from_bytes(vec[CH_GRADIENT]) if CH_GRADIENT in vec else None
+        if grad is not None and self.gradient_dim is not None and len(grad) != self.gradient_dim:
+            grad = None  # made with other gradient cells / bins: not comparable (left out of that channel)
         layout = terms_from_bytes(vec[CH_LAYOUT]) if CH_LAYOUT in vec and mine else None
         hog = self.hog_of(vec[CH_HOG]) if CH_HOG in vec else None
         return meta, KeyframeVectors(Features.empty(), words, grad, layout, hog=hog)
@@ -121,10 +130,18 @@ def restore_index(store, codec: KeyframeCodec, detector, place_of: dict[int, int
     the channels read after it hold at least its frames). Returns the highest frame id restored (0: none)."""
     chans = {name: {fid: (pid, data) for fid, pid, data in store.iter_retrieval_vectors(name)}
              for name in QUERY_CHANNELS}
-    robots, seqs, queries, fids = [], [], [], sorted(chans[CH_META])
-    for fid in fids:
+    robots, seqs, queries, fids, bad = [], [], [], [], 0
+    for fid in sorted(chans[CH_META]):
         vec = {name: chans[name][fid][1] for name in QUERY_CHANNELS if fid in chans[name]}
-        meta, kv = codec.decode(vec)
+        try:
+            meta, kv = codec.decode(vec)
+        except (ValueError, KeyError, TypeError) as exc:  # one unreadable keyframe never stops the daemon
+            bad += 1
+            if bad <= 3:
+                log.warning("retrieval index: stored keyframe %d is unreadable (%s): not a revisit candidate",
+                            fid, exc)
+            continue
+        fids.append(fid)
         robots.append(meta["robot"])
         seqs.append(int(meta["seq"]))
         queries.append(kv.query())
@@ -132,6 +149,8 @@ def restore_index(store, codec: KeyframeCodec, detector, place_of: dict[int, int
         if not codec.mine(meta):
             foreign.add(fid)
     detector.restore(robots, seqs, fids, queries)
+    if bad:
+        log.warning("retrieval index: %d stored keyframe(s) unreadable, left out (they stay in the map)", bad)
     if fids:
         log.info("retrieval index restored: %d keyframes (%d of other owners), %d visual words", len(fids),
                  len(foreign), len(detector.vocabulary))

@@ -60,3 +60,32 @@ def test_two_daemons_writing_at_once_never_break_the_map(pg_server):  # noqa: F8
         assert {r.robot_id for r in store.list_robots()} == {"rA", "rB"}
     finally:
         store.close()
+
+
+def test_bad_stored_state_is_a_clear_error_and_bad_keyframes_are_skipped(tmp_path):
+    """Item 1: what is stored in another format gives an error naming it (ART state), or is left out with a
+    warning (one keyframe's vectors), never a numpy reshape error at start."""
+    from storage import FrameRecord, StoredStateError
+
+    url = f"sqlite:///{tmp_path / 'map.db'}"
+    store = open_map_store(url)
+    try:
+        settings = load_settings(storage={"frame_sample_every": 1})
+        with store.write() as w:
+            pid = w.add_place("r1", 1.0)
+            w.add_frame(FrameRecord(robot_id="r1", seq=1, stamp=1.0, place_id=pid, kind="place",
+                                    vectors={"meta": b'{"robot": "r1", "seq": 1}', "words": b"\x01\x02\x03",
+                                             "gradient": b"\x00" * 12}))
+            w.add_frame(FrameRecord(robot_id="r1", seq=2, stamp=2.0, place_id=pid, vectors={"meta": b"[1, 2]"}))
+            good = w.add_frame(FrameRecord(robot_id="r1", seq=3, stamp=3.0, place_id=pid, vectors={
+                "meta": b'{"robot": "r1", "seq": 3}', "gradient": b"\x00" * 12}))  # a 3-d gradient: left out
+        m = Mapper(store, settings, owner="d1")
+        assert m.detector.keys == [good] and m.detector.index.gradient.valid[:1].tolist() == [False]
+        m.close()
+        with store.write() as w:  # an ART state whose weights are not (n, 2 * dim)
+            w.save_art_state({"version": 1, "dim": 3, "vigilance": 0.9, "alpha": 1e-6, "beta": 1.0,
+                              "weights": [[0.5] * 5] * 4, "counts": [1] * 4}, owner="d2")
+        with pytest.raises(StoredStateError, match=r"owner 'd2'.*\[4, 5\] are not \(n, 6\)"):
+            Mapper(store, settings, owner="d2")
+    finally:
+        store.close()
