@@ -2,7 +2,8 @@
 
 - Geometric check: ORB descriptors matched by brute-force Hamming 2-NN (faiss binary flat index: the same pairs
   as OpenCV's ``BFMatcher.knnMatch``, as arrays instead of per-match Python objects) with Lowe's ratio test, then
-  robust estimation (OpenCV USAC_ACCURATE by default, classic RANSAC as ``method="ransac"``) of the fundamental
+  robust estimation (OpenCV USAC_FAST by default, USAC_ACCURATE as ``method="usac_accurate"``, classic RANSAC as
+  ``method="ransac"``) of the fundamental
   matrix (``cv2.findFundamentalMat``; epipolar geometry fits a robot that moved
   sideways); the score is the inlier count. ``findHomography`` is available as ``model="homography"``.
 - Semantic check: the thesis' Mamdani FIS similarity score of the two semantic descriptors (eq. 4.21-4.29,
@@ -31,14 +32,16 @@ class GeometryConfig:
     confidence: float = 0.99
     min_matches: int = 15  # fewer matches: no verdict (RANSAC on 8 points always finds 7 "inliers")
     max_iters: int = 500  # RANSAC iterations
-    # OpenCV's USAC with local optimisation (graph-cut LO, SPRT): ~6x faster than the classic FM_RANSAC at 500
-    # iterations on ~40 ratio-test matches, and it finds slightly larger consensus sets (measured, bench_mapper)
-    method: str = "usac_accurate"  # or "ransac" (cv2.FM_RANSAC / cv2.RANSAC)
+    # OpenCV's USAC (SPRT, local optimisation): USAC_ACCURATE (graph-cut LO) was ~6x faster than the classic
+    # FM_RANSAC at 500 iterations on ~40 ratio-test matches with slightly larger consensus sets; USAC_FAST (cheaper
+    # LO) takes 0.68x USAC_ACCURATE's time on the mapper's candidate pairs with inlier counts within 2 of its for
+    # 90 % of them (max 14, mean +0.1) and the same corridor / nordland-600 recognition (measured, docs/revisits.md)
+    method: str = "usac_fast"  # or "usac_accurate", "ransac" (cv2.FM_RANSAC / cv2.RANSAC)
     matching: str = "knn"  # "words": keypoints sharing a visual word (DBoW direct index); "knn": ratio test
 
 
-_METHODS = {"usac_accurate": cv2.USAC_ACCURATE, "ransac": cv2.FM_RANSAC}
-_H_METHODS = {"usac_accurate": cv2.USAC_ACCURATE, "ransac": cv2.RANSAC}
+_METHODS = {"usac_fast": cv2.USAC_FAST, "usac_accurate": cv2.USAC_ACCURATE, "ransac": cv2.FM_RANSAC}
+_H_METHODS = {"usac_fast": cv2.USAC_FAST, "usac_accurate": cv2.USAC_ACCURATE, "ransac": cv2.RANSAC}
 
 
 class GeometricVerifier:

@@ -276,12 +276,15 @@ def test_robust_estimators_agree_and_degenerate_points_give_no_verdict():
     ext = FeatureExtractor()
     fa, fb, fo = ext.features(a), ext.features(b), ext.features(other)
     usac, classic = GeometricVerifier(), GeometricVerifier(GeometryConfig(method="ransac"))
-    assert usac.config.method == "usac_accurate"
-    for ver in (usac, classic):
+    accurate = GeometricVerifier(GeometryConfig(method="usac_accurate"))
+    assert usac.config.method == "usac_fast"
+    for ver in (usac, accurate, classic):
         assert ver.inliers(fa, fb) > 3 * max(ver.inliers(fa, fo), 1)
     assert abs(usac.inliers(fa, fb) - classic.inliers(fa, fb)) <= 0.5 * classic.inliers(fa, fb)
+    assert abs(usac.inliers(fa, fb) - accurate.inliers(fa, fb)) <= 0.1 * accurate.inliers(fa, fb)
     same = np.zeros((40, 2), np.float32)  # every point identical: no model, no exception
-    assert usac._ransac(same, same + 1) == 0
+    for ver in (usac, accurate):
+        assert ver._ransac(same, same + 1) == 0
     with pytest.raises(ValueError, match="robust estimator"):
         GeometricVerifier(GeometryConfig(method="lmeds"))
 
