@@ -150,7 +150,14 @@ class VisualVocabulary:
             with self._ids_lock:
                 self._ids[self._n : need] = ids
                 self._row_of.update(zip(ids.tolist(), range(self._n, need), strict=True))
-        self._index.add(np.ascontiguousarray(rows))
+        if self._n >= self.max_words:
+            # a full vocabulary's index is searched without the caller's lock (snapshot_nearest), so it is never
+            # changed in place: words appended beyond max_words (add_known: other daemons') go into a new one
+            index = faiss.IndexBinaryFlat(8 * DESCRIPTOR_BYTES)
+            index.add(np.ascontiguousarray(self._words[:need]))
+            self._index = index
+        else:
+            self._index.add(np.ascontiguousarray(rows))
         self._n = need
 
     # ---- map-wide ids (several processes sharing one vocabulary)

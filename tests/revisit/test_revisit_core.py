@@ -289,6 +289,22 @@ def test_robust_estimators_agree_and_degenerate_points_give_no_verdict():
         GeometricVerifier(GeometryConfig(method="lmeds"))
 
 
+def test_full_vocabulary_index_is_never_changed_while_it_may_be_searched():
+    """snapshot_nearest searches a full vocabulary's index without a lock; words other daemons stored, appended
+    beyond max_words (add_known), go into a new index: the one a search may hold keeps its rows, the new one
+    finds the new words."""
+    rng = np.random.default_rng(3)
+    voc = VisualVocabulary(new_word_distance=40, max_words=50)
+    voc.add_known(np.arange(50), rng.integers(0, 256, (50, 32), dtype=np.uint8))
+    held = voc._index
+    extra = rng.integers(0, 256, (5, 32), dtype=np.uint8)
+    assert voc.add_known(np.arange(100, 105), extra) == 5 and len(voc) == 55
+    assert held.ntotal == 50 and voc._index is not held
+    ids, dist, n = voc.snapshot_nearest(extra)
+    assert n == 55 and ids.tolist() == [50, 51, 52, 53, 54] and dist.tolist() == [0] * 5
+    assert voc.global_ids(ids).tolist() == [100, 101, 102, 103, 104]
+
+
 @settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 10_000), n_words=st.integers(0, 60), n_between=st.integers(0, 40),
        learn=st.booleans())
