@@ -242,7 +242,9 @@ def run(n: int, args) -> dict:
         per = {d: snaps[d]["processed"] for d in ids}
         dup = sum(s.get("rejected", {}).get("duplicate_frame", 0) for s in snaps.values())
         out = {"daemons": n, "robots": len(robots), "fps": fps, "per_daemon_processed": per, "duplicates": dup,
-               "load": os.getloadavg()[0]}
+               "load": os.getloadavg()[0],
+               # the daemons' own figure, under the throughput load: another daemon's commit -> this index add
+               "lag_ms_under_load": {d: (snaps[d].get("catch_up") or {}).get("lag_ms") for d in ids}}
         if n >= 2 and args.catchup_samples:
             what, delays = measure_catchup(client, loop, ids[0], ids[1:], http, args.catchup_samples)
             out["catchup_what"] = what
@@ -287,6 +289,11 @@ def main() -> int:
         print(f"| {r['daemons']} | {r['fps']:.1f} | {ratio} | {', '.join(map(str, r['per_daemon_processed'].values()))}"
               f" | {r['duplicates']} | {r['load']:.1f} |")
     for r in rows:
+        lags = {d: v for d, v in r["lag_ms_under_load"].items() if v and v.get("count")}
+        if lags:
+            print(f"catch-up under the throughput load, {r['daemons']} daemons (stats catch_up.lag_ms, commit -> index "
+                  f"add): " + "; ".join(f"{d[-1]}: n={v['count']} p50={v['p50']:.0f} p99={v['p99']:.0f} ms"
+                                         for d, v in lags.items()))
         if r.get("catchup_ms"):
             v = np.asarray(r["catchup_ms"])
             print(f"catch-up, {r['daemons']} daemons ({r['catchup_what']}): n={len(v)} p50={np.percentile(v, 50):.0f}"
