@@ -3,13 +3,16 @@ daemons on one database").
 
 - ``OwnerLocks``: on PostgreSQL a session advisory lock per owner name, held on a connection of its own for as long
   as the owner is in use, so a second live daemon cannot take the same owner (the lock goes with the connection:
-  a killed daemon's owner is free at once). SQLite has no cross-process lock here: ``acquire`` always succeeds.
+  a killed daemon's owner is free at once). A SQLite map file: an exclusive ``flock`` on a side file
+  ``<map>.owner-<name>.lock`` (the kernel drops it with the process); an in-memory map: always succeeds.
 - ``copy_owner``: a daemon whose owner has no state yet starts from a copy of another owner's (the map's
   ``default``, what a single-process map was built with), recorded in the copy's skeleton as ``adopted_from``.
 """
 
 from __future__ import annotations
 
+import fcntl
+import re
 import threading
 import time
 from typing import TYPE_CHECKING
@@ -42,8 +45,7 @@ class OwnerLocks:
             if owner in self._held:
                 return True
             if self._store.dialect != "postgresql":
-                self._held[owner] = None
-                return True
+                return self._acquire_file(owner)
             conn = self._store._write_engine.connect().execution_options(isolation_level="AUTOCOMMIT")
             try:
                 got = bool(conn.execute(text(f"SELECT pg_try_advisory_lock({_KEY})"), {"owner": owner}).scalar())
@@ -56,10 +58,27 @@ class OwnerLocks:
             self._held[owner] = conn
             return True
 
+    def _acquire_file(self, owner: str) -> bool:
+        db = self._store._url.database
+        if not db or db == ":memory:" or self._store._memory:
+            self._held[owner] = None
+            return True
+        safe = re.sub(r"[^A-Za-z0-9_.-]", "_", owner)[:100]
+        f = open(f"{db}.owner-{safe}.lock", "a")  # noqa: SIM115 - held open while the owner is held
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            f.close()
+            return False
+        self._held[owner] = f
+        return True
+
     def release(self, owner: str) -> None:
         with self._lock:
             conn = self._held.pop(owner, None)
-        if conn is not None:
+        if conn is not None and not hasattr(conn, "execute"):  # a lock file
+            conn.close()
+        elif conn is not None:
             try:  # the pooled connection outlives close(): unlock explicitly
                 conn.execute(text(f"SELECT pg_advisory_unlock({_KEY})"), {"owner": owner})
             finally:

@@ -92,3 +92,14 @@ def test_owner_lock_per_live_process_on_postgresql(pg_server):
         assert c.lock_owner("d1")  # a closed store's owners are free
     finally:
         c.close()
+
+
+def test_owner_lock_on_a_sqlite_file(tmp_path):
+    url = f"sqlite:///{tmp_path / 'map.db'}"
+    a, b = open_map_store(url), open_map_store(url)
+    try:
+        assert a.lock_owner("default") and not b.lock_owner("default") and b.lock_owner("d2")
+        a.close()  # closing frees its owners
+        assert b.lock_owner("default")
+    finally:
+        b.close()
