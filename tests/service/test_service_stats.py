@@ -96,3 +96,18 @@ def test_rate_limited_log(caplog):
     with caplog.at_level(logging.WARNING, logger="t"):
         log.warning("corrupt_image", "frame 50")
     assert caplog.records[-1].getMessage() == "frame 50 (+49 more like it since the last report)"
+
+
+def test_places_is_the_maps_count_beside_this_daemons_own():
+    """Several daemons on one map (issue 11): the mapper's view gives the map's counts; own / catch_up beside."""
+    s = Stats("d2", places_at_start=3)
+    assert s.snapshot()["places"] == 3 and "map" not in s.snapshot()
+    view = {"map": {"places": 40, "frames": 222, "edges": 50, "rev": 300},
+            "own": {"owner": "d2", "places": 5, "keyframes": 111},
+            "catch_up": {"keyframes_added": 111, "lag_ms": {"count": 111, "p50": 60.0, "p99": 208.0}}}
+    s.map_view = lambda: view
+    snap = s.snapshot()
+    assert snap["places"] == 40 and snap["map"]["frames"] == 222 and snap["own"]["owner"] == "d2"
+    assert snap["catch_up"]["lag_ms"]["p99"] == 208.0
+    s.map_view = lambda: 1 / 0  # a failing view never fails a stats answer
+    assert s.snapshot()["places"] == 3
