@@ -56,7 +56,7 @@ from service.core_profile import ADOPTED_FROM, art_record, check_art_record, cor
 from service.map_follow import MapFollower
 from service.mapper_index import KeyframeCodec, restore_index, revisit_config
 from service.mapper_records import Candidate, FrameOutcome, Localization, LookupCandidate, RevisitMatch
-from storage.records import StoredStateError
+from storage.records import NotFoundError, StoredStateError
 
 log = logging.getLogger(__name__)
 
@@ -166,6 +166,7 @@ class Mapper:
                                    cells[0] * cells[1] * self.rcfg.features.gradient_bins)
         self._place_of: dict[int, int] = {}
         self._foreign: set[int] = set()  # keyframes of other owners' ART networks (their categories differ)
+        self._gone: set[int] = set()  # keyframes found deleted when loaded for verification
         self._robots: dict[str, _Robot] = {}
         self._descriptors: dict[int, SemanticDescriptor] = {}  # reference frame descriptors, by place
         self._last_restored = restore_index(store, self.codec, self.detector, self._place_of, self._foreign)
@@ -203,7 +204,10 @@ class Mapper:
     def _load_keyframe(self, frame_id: int):
         try:
             rec = self.store.get_frame(frame_id, vectors=True, thumbnail=False)
-        except Exception:  # pruned meanwhile / unreadable: no geometric check for it
+        except NotFoundError:  # pruned (e.g. by another daemon's retention): forgotten at the next _apply
+            self._gone.add(int(frame_id))
+            return None
+        except Exception:  # unreadable: no geometric check for it
             return None
         v = self.codec.stored(rec)
         return v.features, v.words, v.descriptor
@@ -451,7 +455,8 @@ class Mapper:
     def _apply(self, p: _Plan) -> None:
         """After the write (mapper lock held): the index, the robot's place and the counters."""
         rob = p.rob
-        for fid in p.pruned:
+        gone, self._gone = self._gone, set()  # keyframes verification found deleted
+        for fid in [*p.pruned, *gone]:
             self.detector.forget(fid)
             self._place_of.pop(fid, None)
         if p.pruned:  # patch candidates of pruned frames no longer have a frame to point at

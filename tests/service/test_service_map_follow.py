@@ -81,3 +81,27 @@ def test_second_daemon_recognises_the_first_ones_places(url):
         m.close()
     finally:
         store.close()
+
+
+def test_keyframes_another_process_deleted_are_forgotten(tmp_path):
+    """Another daemon's retention (or `prune`) deleted keyframes this daemon indexed: found when a candidate is
+    loaded for verification, they are never candidates again."""
+    frames, _ = two_traversals(N)
+    url = f"sqlite:///{tmp_path / 'map.db'}"
+    store = open_map_store(url)
+    m = Mapper(store, _settings(), owner="d1")
+    try:
+        out = [m.process_frame("rA", f, seq=i, stamp=float(i)) for i, f in enumerate(frames[:N])]
+        other = open_map_store(url)
+        try:
+            deleted = set(other.prune(0))  # keeps each place's reference frame only
+        finally:
+            other.close()
+        assert deleted and deleted <= {o.frame_id for o in out}
+        victim = sorted(deleted)[0]
+        assert m._load_keyframe(victim) is None and victim in m._gone
+        m.process_frame("rA", frames[N], seq=N, stamp=float(N))
+        assert m.detector.index._removed[m.detector.row_of(victim)] and victim not in m._place_of
+    finally:
+        m.close()
+        store.close()
