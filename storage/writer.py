@@ -14,7 +14,7 @@ from collections.abc import Iterable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from sqlalchemy import case, delete, func, insert, select, update
+from sqlalchemy import case, delete, func, select, update
 from sqlalchemy.orm import Session as OrmSession
 
 from . import schema as S  # noqa: N812  (S.Place, S.Frame, ... read like the tables)
@@ -405,9 +405,36 @@ class Writer:
         if len(d) == 0:
             return np.zeros(0, np.int64)
         now = time.time()
-        rows = [{"descriptor": row.tobytes(), "created_by": owner, "created_at": now} for row in d]
-        stmt = insert(S.VisualWord).returning(S.VisualWord.id, sort_by_parameter_order=True)
-        return np.fromiter((r[0] for r in self._s.execute(stmt, rows)), np.int64, len(rows))
+        rows = [row.tobytes() for row in d]
+        # one DBAPI executemany and one read-back instead of an INSERT ... RETURNING per row (what the order-keeping
+        # RETURNING falls back to on SQLite: ~300 statements per frame while the vocabulary grows) and SQLAlchemy's
+        # per-row parameter processing. Under the change counter's lock no other writer adds words, so the rows
+        # after the largest id before are these ones.
+        W = S.VisualWord
+        before = self._s.execute(select(func.coalesce(func.max(W.id), -1))).scalar_one()
+        sql, order = self._words_insert_sql()
+        values = {"created_by": owner, "created_at": now}
+        params = ([tuple(r if k == "descriptor" else values[k] for k in order) for r in rows] if order is not None
+                  else [{"descriptor": r, **values} for r in rows])
+        conn = self._s.connection()
+        conn.exec_driver_sql(sql, params)
+        ids_of: dict[bytes, list[int]] = {}
+        for wid, desc in conn.execute(select(W.id, W.descriptor).where(W.id > before).order_by(W.id)):
+            ids_of.setdefault(bytes(desc), []).append(int(wid))
+        try:  # a descriptor given twice gets its ids in order
+            return np.array([ids_of[r].pop(0) for r in rows], np.int64)
+        except (KeyError, IndexError):
+            raise StorageError("visual words were added by another writer during this one's insert") from None
+
+    def _words_insert_sql(self) -> tuple[str, tuple[str, ...] | None]:
+        """The visual_word INSERT compiled for the dialect: (SQL, positional parameter order or None: named)."""
+        cached = self._store._stmt_cache.get("visual_word+")
+        if cached is None:
+            stmt = S.VisualWord.__table__.insert().values(descriptor=b"", created_by=None, created_at=0.0)
+            compiled = stmt.compile(dialect=self._s.get_bind().dialect)
+            cached = self._store._stmt_cache["visual_word+"] = (
+                str(compiled), tuple(compiled.positiontup) if compiled.positional else None)
+        return cached
 
     # -- retention
     def _prune(self, place_ids: Iterable[int] | None, keep_last: int) -> list[int]:

@@ -62,3 +62,33 @@ def test_a_map_with_a_vocabulary_state_keeps_its_word_ids(db_url):
             assert list(w.add_words(_words(2, 4))) == [70, 71]  # ids go on after the old positions
     finally:
         store.close()
+
+
+def test_many_words_are_added_in_a_few_statements_with_ids_in_the_order_given(db_url):
+    """A frame's few hundred new words: one executemany and one read-back (not an INSERT per word), each
+    descriptor with its own id, a descriptor given twice with two ids in order."""
+    store = open_map_store(db_url)
+    words = _words(300, 5)
+    words[7] = words[3]
+    statements = []
+
+    def count(*_args):
+        statements.append(1)
+
+    sa.event.listen(sa.engine.Engine, "before_cursor_execute", count)
+    try:
+        with store.write() as w:
+            w.add_words(_words(2, 6))
+            statements.clear()
+            ids = w.add_words(words, owner="d1")
+            n = len(statements)
+    finally:
+        sa.event.remove(sa.engine.Engine, "before_cursor_execute", count)
+    try:
+        assert n <= 10 and len(set(ids.tolist())) == 300 and ids[3] < ids[7]
+        got_ids, got = store.words_after(-1)
+        by_id = dict(zip(got_ids.tolist(), got, strict=True))
+        for i, wid in enumerate(ids.tolist()):
+            np.testing.assert_array_equal(by_id[wid], words[i])
+    finally:
+        store.close()
