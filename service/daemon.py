@@ -124,9 +124,9 @@ class Daemon:
             from service.mapper import Mapper
 
             self.processor = Mapper(self.store, s, owner=claim_owner(self.store, s, self.daemon_id))
-            if not getattr(self.store, "read_only", False):
-                self.processor.follow()  # other daemons' keyframes and words (service/map_follow.py)
-                self.stats.map_view = self.processor.map_info
+            # other daemons' keyframes and words (service/map_follow.py); localize mode: the mapping daemons'
+            self.processor.follow()
+            self.stats.map_view = self.processor.map_info
         try:
             self.stats.places_at_start = int(self.store.count_places())
         except Exception as exc:  # a store without count_places (fakes)

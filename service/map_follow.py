@@ -163,8 +163,8 @@ class MapFollower:
             except Exception as exc:
                 log.warning("map follower: keyframe %d unreadable (%s): skipped", fid, exc)
                 continue
-            if meta.get("owner") == m.owner:
-                continue  # this daemon's own (indexed when written)
+            if meta.get("owner") == m.owner and not self.store.read_only:
+                continue  # this daemon's own (indexed when written); a read-only daemon writes none
             robots.append(meta["robot"])
             seqs.append(int(meta["seq"]))
             fids.append(fid)

@@ -105,3 +105,26 @@ def test_keyframes_another_process_deleted_are_forgotten(tmp_path):
     finally:
         m.close()
         store.close()
+
+
+def test_a_localizing_daemon_follows_the_mapping_one(tmp_path):
+    """A read-only (localize mode) Mapper beside a mapping daemon: every keyframe the other writes, whatever its
+    owner name, becomes a candidate of its lookups."""
+    frames, _ = two_traversals(N)
+    url = f"sqlite:///{tmp_path / 'map.db'}"
+    sw = open_map_store(url)
+    writer = Mapper(sw, _settings())  # owner default
+    sr = open_map_store(url, read_only=True)
+    reader = Mapper(sr, _settings())  # owner default too: it writes nothing, so nothing is its own
+    reader.follow(poll_s=0.05)
+    try:
+        out = [writer.process_frame("rA", f, seq=i, stamp=float(i)) for i, f in enumerate(frames[:N])]
+        kept = {o.frame_id for o in out if o.frame_id is not None}
+        assert _wait(lambda: kept <= set(reader.detector.keys))
+        got = reader.lookup(image=frames[N + 5], k=3)
+        assert got and got[0].frame_id in kept
+    finally:
+        writer.close()
+        reader.close()
+        sw.close()
+        sr.close()
