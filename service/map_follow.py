@@ -34,14 +34,15 @@ log = logging.getLogger(__name__)
 
 
 class MapFollower:
-    def __init__(self, mapper, last_frame: int, *, poll_s: float = 0.2, pg_poll_s: float = 1.0,
-                 counts_every_s: float = 1.0):
+    def __init__(self, mapper, last_frame: int, *, seen_rev: int | None = None, poll_s: float = 0.2,
+                 pg_poll_s: float = 1.0, counts_every_s: float = 1.0):
         self.m = mapper
         self.store = mapper.store
         self.last_frame = int(last_frame)
         ids = mapper.detector.vocabulary.ids
         self.last_word = int(ids.max()) if len(ids) else -1
-        self.seen_rev = self.store.current_rev()
+        # the rev the mapper's restore started from: what others committed since is read at the first step
+        self.seen_rev = self.store.current_rev() if seen_rev is None else int(seen_rev)
         self.poll_s, self.pg_poll_s, self.counts_every_s = poll_s, pg_poll_s, counts_every_s
         self._own_revs: set[int] = set()
         self._own_lock = threading.Lock()

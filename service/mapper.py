@@ -169,6 +169,7 @@ class Mapper:
         self._gone: set[int] = set()  # keyframes found deleted when loaded for verification
         self._robots: dict[str, _Robot] = {}
         self._descriptors: dict[int, SemanticDescriptor] = {}  # reference frame descriptors, by place
+        self._restored_rev = store.current_rev()  # read first: what restore_index reads is at least this
         self._last_restored = restore_index(store, self.codec, self.detector, self._place_of, self._foreign)
         self.follower: MapFollower | None = None
 
@@ -190,7 +191,7 @@ class Mapper:
         """Follow other daemons' writes to the map (service.map_follow): their keyframes become revisit candidates,
         their words part of the vocabulary. The daemon calls it; single-process use needs none."""
         if self.follower is None:
-            self.follower = MapFollower(self, self._last_restored, **opts).start()
+            self.follower = MapFollower(self, self._last_restored, seen_rev=self._restored_rev, **opts).start()
         return self.follower
 
     def map_info(self) -> dict:

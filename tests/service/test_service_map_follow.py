@@ -128,3 +128,20 @@ def test_a_localizing_daemon_follows_the_mapping_one(tmp_path):
         reader.close()
         sw.close()
         sr.close()
+
+
+def test_keyframes_written_between_restore_and_follow_are_caught_up(tmp_path):
+    frames, _ = two_traversals(N)
+    url = f"sqlite:///{tmp_path / 'map.db'}"
+    sa, sb = open_map_store(url), open_map_store(url)
+    a = Mapper(sa, _settings(), owner="d1")
+    b = Mapper(sb, _settings(), owner="d2")  # restored now, follows only later
+    try:
+        out = [a.process_frame("rA", f, seq=i, stamp=float(i)) for i, f in enumerate(frames[:6])]
+        b.follow(poll_s=0.05)  # nobody writes any more: the first step still reads what came since the restore
+        assert _wait(lambda: {o.frame_id for o in out} <= set(b.detector.keys))
+    finally:
+        a.close()
+        b.close()
+        sa.close()
+        sb.close()
