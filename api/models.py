@@ -227,6 +227,9 @@ class LookupCandidate(_Out):
     score: float
     verified: bool = Field(description="whether geometric / semantic verification of the match passed")
     label: str | None = None
+    margin: float | None = Field(None, description="score minus the best score of a keyframe elsewhere on the map "
+                                 "(more than revisit.lookup_margin_ranks keyframes away on the route): how distinct "
+                                 "the match is; accept lookups by it (docs/revisits.md)")
 
 
 class LookupResult(_Out):

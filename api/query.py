@@ -507,7 +507,9 @@ class MapQueries:
             except StoreNotFound:
                 labels[c.place_id] = None
         cands = [LookupCandidate(place_id=c.place_id, frame_id=c.frame_id, score=float(c.score),
-                                 verified=bool(c.verified), label=labels[c.place_id]) for c in found]
+                                 verified=bool(c.verified), label=labels[c.place_id],
+                                 margin=None if getattr(c, "margin", None) is None else float(c.margin))
+                 for c in found]
         return LookupResult(query=query, candidates=cands, elapsed_ms=(time.perf_counter() - t0) * 1000.0)
 
     # ------------------------------------------------------------------ mutations

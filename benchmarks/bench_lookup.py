@@ -9,8 +9,9 @@ frame, 894; corridor: the first traversal, 111), then a daemon (``semslam serve`
 query frame of the other traversal (nordland: every 4th winter frame, each with its one summer match in the map;
 corridor: all 111) looked up as its PNG / JPEG file bytes through ``semslam/v1/loop/lookup?k=1`` from a separate
 Zenoh session. A lookup is right when its best place's keyframe is a true match (``revisits.csv``); recall@1,
-recall at 100 % precision and AUC-PR over the lookups' scores (service/evaluation.py), and the lookup round trip
-p50 / p99 ms at the client.
+recall at 100 % precision and AUC-PR over the lookups' scores and, from the same lookups, over their margins (the
+score minus the best score elsewhere on the map: what a client accepts a lookup by; service/evaluation.py), and
+the lookup round trip p50 / p99 ms at the client.
 
 Baselines, scored the same way (each query against every map frame, cosine similarity, best one):
 (1) whole-image HOG by scikit-image (``skimage.feature.hog``: frame resized to 64x48, 9 orientations, 8x8-pixel
@@ -228,8 +229,10 @@ def semslam(name, every, transport, config, keep: Path | None):
             got, ms = lookups_inproc(db, query_files, config)
     best = np.array([pos.get(c["frame_id"], -1) if c else -1 for c in got])
     score = np.array([c["score"] if c else -np.inf for c in got], float)
+    margin = np.array([c["margin"] if c and c.get("margin") is not None else -np.inf for c in got], float)
     m = revisit_metrics(np.asarray(query_pos), best, score, truth)
-    return m, ms, build_s, len(map_files), len(query_files)
+    mm = revisit_metrics(np.asarray(query_pos), best, margin, truth)
+    return m, mm, ms, build_s, len(map_files), len(query_files)
 
 
 def main() -> int:
@@ -248,18 +251,19 @@ def main() -> int:
     rows = []
     for name in [s.strip() for s in args.sets.split(",") if s.strip()]:
         every = args.nordland_every if name == "nordland" else 1
-        m, ms, build_s, n_map, n_q = semslam(name, every, args.transport, args.config,
-                                             Path(args.keep) if args.keep else None)
+        m, mm, ms, build_s, n_map, n_q = semslam(name, every, args.transport, args.config,
+                                                 Path(args.keep) if args.keep else None)
         label = f"{name} ({n_map} map / {n_q} queries)"
         rows.append((label, f"semslam ({args.transport})", m,
-                     f"lookup p50 {np.percentile(ms, 50):.1f} ms, p99 {np.percentile(ms, 99):.1f} ms; "
+                     f"by score; lookup p50 {np.percentile(ms, 50):.1f} ms, p99 {np.percentile(ms, 99):.1f} ms; "
                      f"map built in {build_s:.0f} s"))
+        rows.append((label, f"semslam ({args.transport})", mm, "by margin (the same lookups)"))
         if not args.skip_baselines:
             proto = protocol(name, every)
             for method, fn in (("HOG (scikit-image)", hog_skimage), ("thumbnail 32x24 pn", thumbnail_pn)):
                 bm, bms = baseline(fn, *proto)
                 rows.append((label, method, bm, f"{bms:.2f} ms per query (descriptors + brute force)"))
-        print(f"{label}: {rows[-3 if not args.skip_baselines else -1][2].summary()}", file=sys.stderr, flush=True)
+        print(f"{label}: {rows[-4 if not args.skip_baselines else -2][2].summary()}", file=sys.stderr, flush=True)
     print(f"\nsingle-image lookups (k=1), {args.transport}")
     print(f"{'set':<38}{'method':<22}{'R@1':>7}{'R@100%P':>9}{'AUC-PR':>8}  notes")
     for label, method, m, note in rows:

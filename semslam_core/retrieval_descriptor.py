@@ -40,13 +40,19 @@ class FeatureConfig:
     gradient_size: tuple[int, int] = (64, 48)  # (width, height) the gradient grid is computed on
     gradient_cells: tuple[int, int] = (6, 8)  # (rows, cols): 8x8-pixel cells on 64x48
     gradient_bins: int = 6
-    min_gradient_energy: float = 2.0  # mean gradient magnitude below this (near-black tunnel frames): no vector
+    # mean gradient magnitude below this: no vector, no revisit evidence (near-black tunnel frames: nordland's are
+    # 2.2-3.6 with grey std ~5, its lit frames 10 and up, the corridor's 21 and up; at 2.0 the dark frames matched
+    # each other as the top false positives)
+    min_gradient_energy: float = 6.0
     # (width, height) the hog channel is computed on, and the cell side in pixels: 10x6 cells, 9x5 blocks, 1620-d
     # (measured against 128x96 / 8 px, 5940-d: nordland R@1 0.58 vs 0.60, corridor 0.57 vs 0.49)
     hog_size: tuple[int, int] = (120, 80)
     hog_cell: int = 12
     hog_bins: int = 9  # unsigned orientation bins
     hog_clip: float = 0.2  # L2-Hys clipping of the normalised blocks
+    # the hog channel's own floor (same units as min_gradient_energy): single-image lookups of dark frames still
+    # find dark stretches of the route by it
+    hog_min_gradient_energy: float = 2.0
 
     @property
     def hog_dim(self) -> int:
@@ -152,7 +158,7 @@ def hog_blocks(image: np.ndarray, config: FeatureConfig | None = None) -> np.nda
     gy[1:-1, :] = g[2:, :] - g[:-2, :]
     mag = np.hypot(gx, gy)
     # flat (near-black tunnel) frames: the same energy floor as the gradient grid, at this resolution
-    if float(mag.mean()) < 2.0 * c.min_gradient_energy * c.gradient_size[0] / c.hog_size[0]:
+    if float(mag.mean()) < 2.0 * c.hog_min_gradient_energy * c.gradient_size[0] / c.hog_size[0]:
         return None
     ang = np.rad2deg(np.arctan2(gy, gx)) % 180.0
     b = np.minimum((ang * (c.hog_bins / 180.0)).astype(np.int64), c.hog_bins - 1)

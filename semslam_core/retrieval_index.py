@@ -224,6 +224,23 @@ class DenseChannel:
         qn = float(np.linalg.norm(q - mu)) + 1e-9
         return (num / (xn * qn)).astype(np.float32)
 
+    def scores_many(self, qs: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """(len(qs), len(rows)) scores of several query vectors against some rows (centred like ``row_scores``),
+        one matrix product; rows without a vector: NaN."""
+        x = self._x[rows]
+        qs = np.asarray(qs, np.float32).reshape(-1, self.dim)
+        mu = self.mean
+        if mu is None:
+            s = qs @ x.T
+        else:
+            xq = x @ np.concatenate([qs, mu[None, :]]).T  # (rows, len(qs) + 1)
+            mm = float(mu @ mu)
+            num = xq[:, :-1].T - (qs @ mu)[:, None] - xq[:, -1][None, :] + mm
+            xn = np.sqrt(np.maximum(1.0 - 2.0 * xq[:, -1] + mm, 1e-12))
+            qn = np.linalg.norm(qs - mu[None, :], axis=1) + 1e-9
+            s = num / (qn[:, None] * xn[None, :])
+        return np.where(self._valid[rows][None, :], s, np.nan)
+
     def all_scores(self, q: np.ndarray) -> np.ndarray | None:
         """Scores of every row (invalid rows: -inf) when the channel is exact (below ``exact_limit``), else None."""
         if self._hnsw is not None or self.n > self.exact_limit:
@@ -354,6 +371,30 @@ class RetrievalIndex:
     def row_at(self, code: int, rank: int) -> int | None:
         ranks = self._by_rank.get(code)
         return ranks[rank] if ranks is not None and 0 <= rank < len(ranks) else None
+
+    def rows_at(self, codes: np.ndarray, ranks: np.ndarray) -> np.ndarray:
+        """``row_at`` elementwise over arrays of (robot code, rank): the rows, -1 where there is none."""
+        codes, ranks = np.asarray(codes, np.int64), np.asarray(ranks, np.int64)
+        out = np.full(ranks.shape, -1, np.int64)
+        for code in np.unique(codes).tolist():  # one step per robot, not per element
+            by = self._by_rank.get(int(code))
+            if by is None or len(by) == 0:
+                continue
+            table = np.frombuffer(by, np.int32)
+            sel = (codes == code) & (ranks >= 0) & (ranks < len(table))
+            out[sel] = table[ranks[sel]]
+        return out
+
+    def dense(self, name: str) -> DenseChannel | None:
+        return self.gradient if name == "gradient" else self.hog if name == "hog" else None
+
+    def dense_top(self, name: str, vec: np.ndarray, allowed: np.ndarray, k: int) -> tuple[np.ndarray, float, float]:
+        """(top-k allowed rows, mean, standard deviation of the scores over the allowed rows) of one dense
+        channel, as the fusion computes them (whatever its weight)."""
+        ch = self.dense(name)
+        if ch is None or self.n == 0 or not allowed.any():
+            return np.zeros(0, np.int64), 0.0, 1.0
+        return self._dense(name, ch, np.asarray(vec, np.float32), allowed, k, int(self.n - allowed.sum()))
 
     def allowed(self, robot_id: str | None, seq: int | None, window: int) -> np.ndarray:
         """Mask (n,) of rows that may be revisit candidates: not the same robot's last ``window`` frames."""

@@ -12,7 +12,7 @@ needs the candidates' keypoints: kept in an LRU cache, misses go to ``loader(key
 
 from __future__ import annotations
 
-from collections import OrderedDict
+from collections import OrderedDict, deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -23,6 +23,7 @@ from .place_recognition import FilterConfig, TemporalFilter, evidence
 from .retrieval_descriptor import FeatureConfig, FeatureExtractor, Features, layout_terms
 from .retrieval_index import ChannelWeights, Query, RetrievalIndex
 from .semantic_descriptor import SemanticDescriptor
+from .sequence_matching import SequenceConfig, SequenceHistory, diagonal_offsets, diagonal_scores, window_ranks
 from .verification import GeometricVerifier, GeometryConfig, semantic_similarity
 from .visual_vocabulary import VisualVocabulary
 
@@ -33,6 +34,13 @@ class RevisitConfig:
     geometry: GeometryConfig = field(default_factory=GeometryConfig)
     filter: FilterConfig = field(default_factory=FilterConfig)
     weights: ChannelWeights = field(default_factory=ChannelWeights)  # revisit detection along a route
+    # sequence-aware evidence along a route (sequence_matching; off with length 0): for every candidate the best
+    # diagonal of ``sequence_channel`` z-scores over the robot's recent moving frames, added to its evidence as
+    # ``sequence_weight * max(seq - sequence_floor, 0)``; the channel's own top ``retrieve_k`` rows are candidates
+    sequence: SequenceConfig = field(default_factory=SequenceConfig)
+    sequence_channel: str = "hog"
+    sequence_weight: float = 1.0
+    sequence_floor: float = 1.0
     # single-image lookups and localization on a saved map (appearance may have changed since it was mapped):
     # the condition-robust hog channel, sparse channels normalised over the rows that share a term (measured,
     # docs/revisits.md)
@@ -41,6 +49,10 @@ class RevisitConfig:
     new_word_distance: int = 40
     max_words: int = 20_000
     recent_window: int = 20  # frames of the same robot that are never candidates
+    # the window counts the robot's moving frames only (a frame is standing still when it matches the previous one,
+    # ``stationary_similarity``): after the robot stood still for a while its frames from before are still recent
+    # (all of nordland: the top false positives were a standing train's frames 21 frames back)
+    recent_moving: bool = True
     retrieve_k: int = 20  # candidates per channel
     verify_top: int = 8  # candidates that get the geometric check
     semantic_weight: float = 0.0  # evidence from the FIS similarity: w * max(s - 5, 0) / 3.31
@@ -49,6 +61,10 @@ class RevisitConfig:
     # a frame whose gradient grid matches the robot's previous frame above this cosine adds no evidence (the robot
     # stands still: rehearsal, as RTAB-Map merges such frames); > 1 disables
     stationary_similarity: float = 0.98
+    # lookups: a candidate's margin is its evidence minus the best evidence of a candidate more than this many
+    # keyframes away on its robot's route (or on another robot's): how distinct the match is (corridor lookups:
+    # R@100%P 0.009 by score, 0.18 by margin at 2)
+    lookup_margin_ranks: int = 2
 
 
 @dataclass
@@ -71,6 +87,7 @@ class Candidate:
     fused: float  # fused retrieval z-score
     inliers: int
     semantic: float | None = None
+    margin: float | None = None  # rank(): score minus the best score of a candidate elsewhere (lookup_margin_ranks)
 
 
 @dataclass
@@ -84,6 +101,8 @@ class Retrieval:
     inliers: np.ndarray | None = None
     semantic: np.ndarray | None = None
     loaded: list[int] = field(default_factory=list)  # positions in keys that verify loaded
+    still: bool = False  # detect: the frame matches the robot's previous one (standing still)
+    seq_stats: tuple[float, float] | None = None  # detect: mean / deviation of the sequence channel's scores
 
 
 @dataclass
@@ -110,6 +129,10 @@ class RevisitDetector:
         self._cache: OrderedDict[int, tuple[Features, np.ndarray, SemanticDescriptor | None]] = OrderedDict()
         self._filters: dict[str, TemporalFilter] = {}
         self._last_gradient: dict[str, np.ndarray | None] = {}
+        self._moving: dict[str, deque[int]] = {}  # robot -> seqs of its last recent_window moving frames
+        self._history: dict[str, SequenceHistory] = {}  # robot -> its recent moving frames (sequence scoring)
+        if c.sequence.length > 1 and self.index.dense(c.sequence_channel) is None:
+            raise ValueError(f"sequence channel {c.sequence_channel!r}: not a dense channel of the index")
 
     def __len__(self) -> int:
         return len(self.keys)
@@ -221,10 +244,33 @@ class RevisitDetector:
         ``verify`` (no lock), ``finish_detect`` (lock held). One robot's frames must not interleave."""
         c = self.config
         filt = self._filters.setdefault(robot_id, TemporalFilter(c.filter))
-        allowed = self.index.allowed(robot_id, seq, c.recent_window)
+        last = self._last_gradient.get(robot_id)
+        self._last_gradient[robot_id] = vectors.gradient
+        still = (last is not None and vectors.gradient is not None
+                 and float(last @ vectors.gradient) > c.stationary_similarity)
+        allowed = self.index.allowed(robot_id, seq, self._recent(robot_id, int(seq), still))
         extra = [self.index.row_at(code, rank) for code, rank in filt.predicted()]
         extra_rows = np.array([r for r in extra if r is not None], np.int64)
-        return self.retrieve(vectors, allowed, extra_rows)
+        sc, seq_vec, stats = c.sequence, getattr(vectors, c.sequence_channel, None), None
+        if sc.length > 1 and seq_vec is not None:  # the sequence channel's own candidates, whatever its weight
+            top, m, sd = self.index.dense_top(c.sequence_channel, seq_vec, allowed, c.retrieve_k)
+            extra_rows, stats = np.concatenate([extra_rows, top]), (m, sd)
+        r = self.retrieve(vectors, allowed, extra_rows)
+        r.still, r.seq_stats = still, stats
+        return r
+
+    def _recent(self, robot_id: str, seq: int, still: bool) -> int:
+        """The recent window in frames (``seq`` and the frames before it that are never candidates): the robot's
+        last ``recent_window`` moving frames and the standing ones between them (``recent_moving``), else
+        ``recent_window`` frames."""
+        w = self.config.recent_window
+        if w <= 0 or not self.config.recent_moving:
+            return w
+        moving = self._moving.setdefault(robot_id, deque(maxlen=w))
+        if not still or not moving:
+            moving.append(seq)
+        start = moving[0] - (w - len(moving))  # frames before this detector saw the robot count as moving
+        return max(w, seq - start + 1)
 
     def finish_detect(self, robot_id: str, seq: int, vectors: KeyframeVectors, r: Retrieval,
                       k: int = 5) -> Detection:
@@ -232,16 +278,51 @@ class RevisitDetector:
         filt = self._filters.setdefault(robot_id, TemporalFilter(c.filter))
         rows, fused = r.rows, r.fused
         e = self._evidence(r)
-        last = self._last_gradient.get(robot_id)
-        self._last_gradient[robot_id] = vectors.gradient
-        if last is not None and vectors.gradient is not None and \
-                float(last @ vectors.gradient) > c.stationary_similarity:
+        if c.sequence.length > 1:
+            hist = self._history.setdefault(robot_id, SequenceHistory(c.sequence.length))
+            if not r.still:  # a standing robot adds nothing to its sequence; a near-black frame a gap
+                vec = getattr(vectors, c.sequence_channel, None) if vectors.gradient is not None else None
+                hist.push(vec, *(r.seq_stats or (0.0, 1.0)))
+            if len(rows):
+                e = e + self.sequence_evidence(rows, hist)
+        if r.still or vectors.gradient is None:  # standing still, or a frame without information (near-black)
             e = np.zeros_like(e)
         if len(rows) == 0:
             filt.reset()
             return Detection([], None)
         h = filt.update(rows, self.index.robot_of(rows), self.index.rank_of(rows), self.index.seq_of(rows), e, seq)
         return self._pack(rows, h, fused, r.inliers, r.semantic, k)
+
+    def sequence_scores(self, rows: np.ndarray, history: SequenceHistory) -> np.ndarray:
+        """Best-diagonal score (sequence_matching) of each candidate row over the frames in ``history``: the
+        z-scores of the sequence channel between the robot's recent frames and the stored frames leading up to the
+        row on its robot's route; NaN where too few pairs exist."""
+        c = self.config
+        offs = diagonal_offsets(c.sequence.velocities, c.sequence.length)
+        width = int(offs.max()) + 1
+        rows = np.asarray(rows, np.int64)
+        wrows = self.index.rows_at(np.repeat(self.index.robot_of(rows)[:, None], width, axis=1),
+                                   window_ranks(self.index.rank_of(rows), width))  # (K, W) stored rows or -1
+        frames = list(history.frames)
+        have = [i for i, f in enumerate(frames) if f[0] is not None]
+        found = wrows >= 0
+        if not have or not found.any():
+            return np.full(len(rows), np.nan)
+        uniq, pos = np.unique(wrows[found], return_inverse=True)
+        q = np.stack([frames[i][0] for i in have])
+        mean = np.array([frames[i][1] for i in have])[:, None]
+        std = np.array([frames[i][2] for i in have])[:, None]
+        z = np.full((len(frames), len(uniq)), np.nan)
+        z[have] = (self.index.dense(c.sequence_channel).scores_many(q, uniq) - mean) / std
+        col = np.zeros(wrows.shape, np.int64)
+        col[found] = pos
+        windows = np.where(found[:, None, :], z[:, col].transpose(1, 0, 2), np.nan)  # (K, L, W)
+        return diagonal_scores(windows, offs, c.sequence.min_frames)[0]
+
+    def sequence_evidence(self, rows: np.ndarray, history: SequenceHistory) -> np.ndarray:
+        c = self.config
+        s = np.nan_to_num(self.sequence_scores(rows, history), nan=-np.inf)
+        return c.sequence_weight * np.maximum(s - c.sequence_floor, 0.0)
 
     def detect(self, robot_id: str, seq: int, vectors: KeyframeVectors, k: int = 5) -> Detection:
         """Candidates for a new frame of ``robot_id`` (its last ``recent_window`` frames excluded); advances the
@@ -270,7 +351,20 @@ class RevisitDetector:
         e = self._evidence(r)
         if len(r.rows) == 0:
             return Detection([], None)
-        return self._pack(r.rows, e, r.fused, r.inliers, r.semantic, k)
+        det = self._pack(r.rows, e, r.fused, r.inliers, r.semantic, k)
+        margins = self.margins(r.rows, e, np.argsort(-e, kind="stable")[:k])
+        for cand, m in zip(det.candidates, margins.tolist(), strict=True):
+            cand.margin = m
+        return det
+
+    def margins(self, rows: np.ndarray, e: np.ndarray, sel: np.ndarray) -> np.ndarray:
+        """For the candidates ``sel`` (positions in ``rows``): evidence minus the best evidence among the
+        candidates of another robot or more than ``lookup_margin_ranks`` keyframes away on the same route (0 when
+        there is none): a look-alike elsewhere on the map takes the confidence away, a neighbour does not."""
+        robot, rank = self.index.robot_of(rows), self.index.rank_of(rows)
+        far = ((robot[sel][:, None] != robot[None, :])
+               | (np.abs(rank[sel][:, None] - rank[None, :]) > self.config.lookup_margin_ranks))
+        return e[sel] - np.where(far, e[None, :], 0.0).max(axis=1, initial=0.0)
 
     def localize(self, robot_id: str, seq: int, vectors: KeyframeVectors, k: int = 5) -> Detection:
         """A robot's frame against the saved map (localization mode): every stored keyframe is a candidate (the
@@ -301,3 +395,6 @@ class RevisitDetector:
 
     def reset_robot(self, robot_id: str) -> None:
         self._filters.pop(robot_id, None)
+        self._last_gradient.pop(robot_id, None)
+        self._moving.pop(robot_id, None)
+        self._history.pop(robot_id, None)

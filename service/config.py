@@ -154,6 +154,19 @@ class RevisitSettings(_Section):
                             "others are read from the database when they are verified)")
     stationary_similarity: float = Field(0.98, gt=0.0, description="gradient-grid cosine to the robot's previous "
                                          "frame above which a frame adds no revisit evidence (standing still)")
+    recent_moving: bool = Field(True, description="recent_window counts moving frames only (frames of a standing "
+                                "robot between them are recent too)")
+    sequence_length: int = Field(0, ge=0, le=100, description="sequence-aware evidence: frames in the best-aligned "
+                                 "diagonal of similarities over the robot's recent frames (SeqSLAM; 0: off)")
+    sequence_channel: str = Field("hog", pattern="^(hog|gradient)$", description="channel the sequences compare")
+    sequence_velocities: list[float] = Field([0.8, 1.0, 1.25], min_length=1, description="stored keyframes per "
+                                             "robot frame the diagonals may advance by")
+    sequence_min_frames: int = Field(5, ge=1, description="fewer frame pairs on a diagonal: no sequence evidence")
+    lookup_margin_ranks: int = Field(2, ge=0, description="lookups: a candidate's margin is its score minus the best "
+                                     "score more than this many keyframes away on the route (or on another robot's)")
+    sequence_weight: float = Field(1.0, ge=0.0, description="evidence per z above sequence_floor of a candidate's "
+                                   "sequence score (the mean z-score along its best diagonal)")
+    sequence_floor: float = Field(1.0, description="sequence score below which it adds no evidence")
     thumbnail_width: int = Field(160, ge=0, le=1024, description="stored JPEG thumbnail width (0: none)")
 
 

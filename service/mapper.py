@@ -525,7 +525,7 @@ class Mapper:
         with self._lock:
             det = self.detector.finish_rank(ret, k=k)
             thr = self.rcfg.filter.threshold
-            return [LookupCandidate(self._place_of.get(c.key, -1), c.key, c.score, c.score >= thr)
+            return [LookupCandidate(self._place_of.get(c.key, -1), c.key, c.score, c.score >= thr, c.margin)
                     for c in det.candidates]
 
     def localizes(self, robot_id: str) -> bool:

@@ -30,6 +30,7 @@ from semslam_core.retrieval_descriptor import (
 from semslam_core.retrieval_index import ChannelWeights
 from semslam_core.revisit_detector import KeyframeVectors, RevisitConfig
 from semslam_core.semantic_descriptor import SemanticDescriptor
+from semslam_core.sequence_matching import SequenceConfig
 from semslam_core.verification import GeometryConfig
 
 #: retrieval vector channels stored per keyframe (FrameRecord.vectors)
@@ -55,7 +56,10 @@ def revisit_config(settings) -> RevisitConfig:
                                       r.lookup_hog_weight, sparse_stats="shared"),
         new_word_distance=r.new_word_distance, max_words=r.max_words, recent_window=r.recent_window,
         retrieve_k=r.retrieve_k, verify_top=r.verify_top, semantic_weight=r.semantic_weight,
-        cache_size=r.cache_size, stationary_similarity=r.stationary_similarity)
+        cache_size=r.cache_size, stationary_similarity=r.stationary_similarity, recent_moving=r.recent_moving,
+        lookup_margin_ranks=r.lookup_margin_ranks,
+        sequence=SequenceConfig(r.sequence_length, tuple(r.sequence_velocities), r.sequence_min_frames),
+        sequence_channel=r.sequence_channel, sequence_weight=r.sequence_weight, sequence_floor=r.sequence_floor)
 
 
 def _step_weights(max_step: int, default: tuple[float, ...]) -> tuple[float, ...]:

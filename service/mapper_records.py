@@ -41,6 +41,7 @@ class LookupCandidate:
     frame_id: int
     score: float
     verified: bool
+    margin: float | None = None  # score minus the best score elsewhere on the map (revisit.lookup_margin_ranks)
 
 
 @dataclass

@@ -67,6 +67,7 @@ def test_lookup_by_image_and_frame_over_http(mapped):
     # the frame's own keyframe (same image, JPEG-compressed) is the best match
     assert cands[0]["frame_id"] == fid and cands[0]["place_id"] == pid
     assert all(isinstance(x["verified"], bool) for x in cands)
+    assert all(x["margin"] is not None and x["margin"] <= x["score"] for x in cands)
     r = c.get("/api/v1/lookup", params={"frame_id": fid, "k": 5})
     assert r.status_code == 200, r.text
     by_frame = r.json()
