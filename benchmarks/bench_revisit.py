@@ -3,6 +3,7 @@ baselines, and lookup timings against 1k / 10k / 100k stored places.
 
     .venv/bin/python benchmarks/bench_revisit.py                 # corridor + nordland subsample + timings
     .venv/bin/python benchmarks/bench_revisit.py --nordland-frames 0   # nordland in full (7152 frames; slow)
+    .venv/bin/python benchmarks/bench_revisit.py --config benchmarks/cross_season.toml   # other settings
 
 Protocol (../shared/datasets/README.md): each frame's best earlier frame outside the recent window (20 frames,
 both datasets), scored against revisits.csv (service/evaluation.py). Baselines score every earlier frame by
@@ -88,12 +89,12 @@ def baseline(images, truth, fn):
     return revisit_metrics(np.arange(n), best, score, truth)
 
 
-def semslam(names, images, truth):
+def semslam(names, images, truth, config=None):
     from service.config import load_settings
     from service.mapper import Mapper
     from storage import open_map_store
 
-    settings = load_settings(REPO / "benchmarks" / "revisit.toml")
+    settings = load_settings(config or REPO / "benchmarks" / "revisit.toml")
     store = open_map_store("sqlite://", keep_last_frames=settings.storage.keep_last_frames)
     mapper = Mapper(store, settings)
     n = len(images)
@@ -163,6 +164,7 @@ def main() -> int:
                     help="frames per traversal taken from nordland (0: all 3576 + 3576)")
     ap.add_argument("--skip-datasets", action="store_true")
     ap.add_argument("--skip-timing", action="store_true")
+    ap.add_argument("--config", default=None, help="TOML settings for semslam (default: benchmarks/revisit.toml)")
     args = ap.parse_args()
     cv2.setNumThreads(1)
     if not args.skip_datasets:
@@ -173,7 +175,7 @@ def main() -> int:
             for name, per in (("corridor", None), ("nordland", args.nordland_frames or None)):
                 names, images, truth = load(name, per)
                 label = name if per is None else f"{name} ({per}+{per})"
-                m, elapsed, revs, (early, late) = semslam(names, images, truth)
+                m, elapsed, revs, (early, late) = semslam(names, images, truth, args.config)
                 table.append((label, "semslam", m, f"{elapsed / len(images) * 1e3:.0f} ms/frame "
                               f"(first quarter {early:.0f}, last {late:.0f}); {revs} revisits declared"))
                 table.append((label, "thumbnail 32x24 pn", baseline(images, truth, thumbnail), ""))

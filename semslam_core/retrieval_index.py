@@ -230,10 +230,12 @@ class DenseChannel:
         x = self._x[rows]
         qs = np.asarray(qs, np.float32).reshape(-1, self.dim)
         mu = self.mean
+        # einsum, not a BLAS matrix product: small products through OpenBLAS' thread pool were 20-50x slower on
+        # the loaded shared machine (52 vs 2 ms for 222 rows x 11 frames x 1620)
         if mu is None:
-            s = qs @ x.T
+            s = np.einsum("rd,qd->qr", x, qs)
         else:
-            xq = x @ np.concatenate([qs, mu[None, :]]).T  # (rows, len(qs) + 1)
+            xq = np.einsum("rd,qd->rq", x, np.concatenate([qs, mu[None, :]]))  # (rows, len(qs) + 1)
             mm = float(mu @ mu)
             num = xq[:, :-1].T - (qs @ mu)[:, None] - xq[:, -1][None, :] + mm
             xn = np.sqrt(np.maximum(1.0 - 2.0 * xq[:, -1] + mm, 1e-12))

@@ -65,6 +65,12 @@ class RevisitConfig:
     # keyframes away on its robot's route (or on another robot's): how distinct the match is (corridor lookups:
     # R@100%P 0.009 by score, 0.18 by margin at 2)
     lookup_margin_ranks: int = 2
+    # revisit detection: candidates' scores are their accumulated score minus route_margin_weight x the best one of
+    # a candidate more than route_margin_ranks keyframes from the best (one shift per frame: the order stays), so a
+    # frame that matches a whole stretch of look-alikes (a homogeneous stretch, a standing train) is not confident;
+    # 0: off
+    route_margin_ranks: int = 0
+    route_margin_weight: float = 1.0
 
 
 @dataclass
@@ -291,6 +297,9 @@ class RevisitDetector:
             filt.reset()
             return Detection([], None)
         h = filt.update(rows, self.index.robot_of(rows), self.index.rank_of(rows), self.index.seq_of(rows), e, seq)
+        if c.route_margin_ranks > 0:
+            b = np.argmax(h)[None]
+            h = h - c.route_margin_weight * (h[b] - self.margins(rows, h, b, c.route_margin_ranks))
         return self._pack(rows, h, fused, r.inliers, r.semantic, k)
 
     def sequence_scores(self, rows: np.ndarray, history: SequenceHistory) -> np.ndarray:
@@ -357,13 +366,14 @@ class RevisitDetector:
             cand.margin = m
         return det
 
-    def margins(self, rows: np.ndarray, e: np.ndarray, sel: np.ndarray) -> np.ndarray:
+    def margins(self, rows: np.ndarray, e: np.ndarray, sel: np.ndarray, ranks: int | None = None) -> np.ndarray:
         """For the candidates ``sel`` (positions in ``rows``): evidence minus the best evidence among the
         candidates of another robot or more than ``lookup_margin_ranks`` keyframes away on the same route (0 when
         there is none): a look-alike elsewhere on the map takes the confidence away, a neighbour does not."""
         robot, rank = self.index.robot_of(rows), self.index.rank_of(rows)
         far = ((robot[sel][:, None] != robot[None, :])
-               | (np.abs(rank[sel][:, None] - rank[None, :]) > self.config.lookup_margin_ranks))
+               | (np.abs(rank[sel][:, None] - rank[None, :])
+                  > (self.config.lookup_margin_ranks if ranks is None else ranks)))
         return e[sel] - np.where(far, e[None, :], 0.0).max(axis=1, initial=0.0)
 
     def localize(self, robot_id: str, seq: int, vectors: KeyframeVectors, k: int = 5) -> Detection:

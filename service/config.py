@@ -161,12 +161,12 @@ class RevisitSettings(_Section):
     sequence_channel: str = Field("hog", pattern="^(hog|gradient)$", description="channel the sequences compare")
     sequence_velocities: list[float] = Field([0.8, 1.0, 1.25], min_length=1, description="stored keyframes per "
                                              "robot frame the diagonals may advance by")
-    sequence_min_frames: int = Field(5, ge=1, description="fewer frame pairs on a diagonal: no sequence evidence")
     lookup_margin_ranks: int = Field(2, ge=0, description="lookups: a candidate's margin is its score minus the best "
                                      "score more than this many keyframes away on the route (or on another robot's)")
-    sequence_weight: float = Field(1.0, ge=0.0, description="evidence per z above sequence_floor of a candidate's "
-                                   "sequence score (the mean z-score along its best diagonal)")
-    sequence_floor: float = Field(1.0, description="sequence score below which it adds no evidence")
+    sequence_weight: float = Field(1.0, ge=0.0, description="evidence per z above 1 of a candidate's sequence score "
+                                   "(the mean z-score along its best diagonal)")
+    route_margin_ranks: int = Field(0, ge=0, description="revisit scores minus the best score more than this many "
+                                    "keyframes from the best candidate (0: off; docs/revisits.md)")
     thumbnail_width: int = Field(160, ge=0, le=1024, description="stored JPEG thumbnail width (0: none)")
 
 

@@ -169,3 +169,21 @@ def test_lookup_margin_is_the_score_minus_the_best_score_elsewhere():
         far = [o.score for o in cands if rank_of[o.key][0] != rank_of[c.key][0]
                or abs(rank_of[o.key][1] - rank_of[c.key][1]) > det.config.lookup_margin_ranks]
         assert c.margin == pytest.approx(c.score - max(far, default=0.0), abs=1e-9)
+
+
+def test_route_margin_shifts_every_score_by_the_best_one_elsewhere():
+    from .synth import two_traversals
+
+    frames, _ = two_traversals(30)
+    plain, margin = _detector(0), _detector(0, route_margin_ranks=2)
+    for i, f in enumerate(frames):
+        v = plain.describe(f)
+        a, b = plain.detect("r", i, v, k=500), margin.detect("r", i, v, k=500)
+        assert [c.key for c in a.candidates] == [c.key for c in b.candidates]  # the order stays
+        if a.candidates:
+            top = a.candidates[0].key
+            shift = max((c.score for c in a.candidates if abs(c.key - top) > 2), default=0.0)
+            np.testing.assert_allclose([c.score for c in b.candidates], [c.score - shift for c in a.candidates],
+                                       atol=1e-9)
+        plain.add("r", i, i, v)
+        margin.add("r", i, i, v)
