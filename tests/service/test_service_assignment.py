@@ -195,6 +195,35 @@ def test_two_daemons_split_the_robots_and_hand_over_when_one_leaves():
         router.close()
 
 
+def test_list_mode_maps_only_its_robots():
+    import zenoh
+
+    from service.daemon import Daemon
+    from service.zenoh_session import client_settings, frames_key, open_session
+
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    s = load_settings(zenoh={"listen": [ep]}, http={"enabled": False}, ingest={"queue_size": 100},
+                      daemon={"daemon_id": "d-list", "stats_log_interval_s": 0, "assignment": "list",
+                              "robots": ["fleet-a-*"]})
+    proc = FakeProcessor()
+    d = Daemon(s, processor=proc, store=FakeStore()).start()
+    try:
+        with open_session(client_settings(ep)) as robot:
+            pubs = {r: robot.declare_publisher(frames_key(r), congestion_control=zenoh.CongestionControl.BLOCK)
+                    for r in ("fleet-a-1", "fleet-b-1")}
+            _until(lambda: all(p.matching_status.matching for p in pubs.values()))
+            for seq in range(3):
+                for p in pubs.values():
+                    p.put(JPEG, attachment=fd.pack_attachment(seq, 50.0 + seq))
+            _until(lambda: d.stats.snapshot()["received"] == 6 and d.queues.wait_idle(0.01))
+        snap = d.stats.snapshot()
+        assert {c[0] for c in proc.calls} == {"fleet-a-1"} and snap["not_assigned"] == 3 and _balanced(snap)
+        assert "fleet-b-1" not in snap["robots"] and snap["unknown_robots"]["not_assigned"] == 3  # no slot taken
+    finally:
+        d.request_stop()
+        d.run()
+
+
 # --- at most once per frame: two real mappers on one map --------------------------------------------------------
 
 
