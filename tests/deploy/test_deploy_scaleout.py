@@ -184,3 +184,60 @@ def test_handover_after_kill_9_on_postgres(tmp_path):
             client.close()
         router.close()
         drop_database(name)
+
+
+@pytest.mark.postgres
+@pytest.mark.slow
+def test_two_daemons_mapping_every_robot_store_each_frame_once(tmp_path):
+    """The worst overlap: two daemons on one map both mapping every robot (assignment = all) in one Zenoh
+    network. Every frame reaches both; the second write of each is refused (rejected.duplicate_frame), so the map
+    holds each (robot, seq) once and exactly the frames the daemons count as processed."""
+    pytest.importorskip("service.mapper", reason="the daemon's mapper is not built yet")
+    name = f"semslam_overlap_{os.getpid()}"
+    try:
+        url = create_database(name)
+    except Exception as exc:  # no server: skip visibly
+        pytest.skip(f"PostgreSQL not reachable: {exc}")
+    port = free_port()
+    router = open_router(port)
+    ids = ["semslam-postgres-a", "semslam-postgres-b"]
+    procs = [Serve(tmp_path, daemon_env(port, url, d, SEMSLAM_DAEMON__ASSIGNMENT="all"), d[-1]) for d in ids]
+    client = robots = None
+    try:
+        client = open_client(port)
+        for k, p in enumerate(procs):
+            p.start()
+            deadline = time.monotonic() + 120
+            while not all(d in stats_by_daemon(client, timeout=1.0) for d in ids[:k + 1]):
+                assert p.proc.poll() is None and time.monotonic() < deadline, p.log()[-3000:]
+                time.sleep(0.2)
+        robots = Robots(client, ["r1", "r2"], jpeg_frames(20))
+        for _ in range(12):
+            for r in robots.robots:
+                robots.publish(r)
+            time.sleep(0.4)
+        deadline = time.monotonic() + 60
+        while True:
+            snaps = stats_by_daemon(client)
+            if all(d in snaps and snaps[d]["received"] == 24 and snaps[d]["queued"] == 0 for d in ids):
+                break
+            assert time.monotonic() < deadline, snaps
+            time.sleep(0.2)
+        processed = sum(snaps[d]["processed"] for d in ids)
+        refused = sum(snaps[d]["rejected"].get("duplicate_frame", 0) for d in ids)
+        print(f"\nboth daemons mapping every robot: 24 frames, {processed} processed, {refused} refused as "
+              f"duplicate_frame ({ {d: snaps[d]['processed'] for d in ids} })")
+        assert refused > 0 and processed + refused + sum(snaps[d]["dropped_total"] for d in ids) == 48, snaps
+        assert sql(url, "SELECT robot_id, seq FROM frame GROUP BY robot_id, seq HAVING count(*) > 1") == []
+        assert sql(url, "SELECT count(*) FROM frame")[0][0] == processed
+    finally:
+        if robots is not None:
+            robots.close()
+        for p in procs:
+            p.signal(signal.SIGTERM)
+        for p in procs:
+            p.wait(60)
+        if client is not None:
+            client.close()
+        router.close()
+        drop_database(name)
