@@ -252,21 +252,25 @@ class Writer:
             pose = tuple(float(v) for v in frame.pose)
             if len(pose) != 4 or not all(math.isfinite(v) for v in pose):
                 raise ValueError(f"frame pose must be 4 finite numbers (x, y, z, yaw), got {frame.pose!r}")
-        f = S.Frame(robot_id=frame.robot_id, session_id=frame.session_id, seq=int(frame.seq), stamp=stamp,
-                    place_id=place.id, kind=frame.kind, source=frame.source, grid_rows=rows, grid_cols=cols,
-                    category_grid=grid_bytes, descriptor=frame.descriptor, similarity=frame.similarity,
-                    thumbnail=frame.thumbnail, thumbnail_type=frame.thumbnail_type or
-                    (None if frame.thumbnail is None else "image/jpeg"),
-                    pose_x=pose[0], pose_y=pose[1], pose_z=pose[2], pose_yaw=pose[3])
-        self._s.add(f)
-        self._s.flush()
-        for name, data in frame.vectors.items():
-            self._s.add(S.FrameVector(frame_id=f.id, channel=name, data=bytes(data)))
-        robot.update(last_frame_id=f.id, last_seq=int(frame.seq), last_place_id=place.id)
+        values = dict(robot_id=frame.robot_id, session_id=frame.session_id, seq=int(frame.seq), stamp=stamp,
+                      place_id=place.id, kind=frame.kind, source=frame.source, grid_rows=rows, grid_cols=cols,
+                      category_grid=grid_bytes, descriptor=frame.descriptor, similarity=frame.similarity,
+                      thumbnail=frame.thumbnail, thumbnail_type=frame.thumbnail_type or
+                      (None if frame.thumbnail is None else "image/jpeg"),
+                      pose_x=pose[0], pose_y=pose[1], pose_z=pose[2], pose_yaw=pose[3])
+        # Core statements on the block's connection (same transaction), not ORM objects: the frame row is never
+        # read back through this session, and the unit of work's flush cost more than the two inserts
+        conn = self._s.connection()
+        ft = S.Frame.__table__
+        fid = int(conn.execute(ft.insert().returning(ft.c.id), values).scalar_one())
+        if frame.vectors:
+            conn.execute(S.FrameVector.__table__.insert(),
+                         [{"frame_id": fid, "channel": n, "data": bytes(d)} for n, d in frame.vectors.items()])
+        robot.update(last_frame_id=fid, last_seq=int(frame.seq), last_place_id=place.id)
         if frame.session_id is not None:
             robot["last_session_id"] = frame.session_id
         self._frame_places.add(place.id)
-        return f.id
+        return fid
 
     def frame_stored(self, robot_id: str, seq: int, stamp: float, *, other_than_session: int | None = None) -> bool:
         """Whether the map holds a frame of ``robot_id`` with this sequence number and capture stamp written in an
