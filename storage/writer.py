@@ -83,9 +83,14 @@ class Writer:
         if self._closed:
             raise StorageError("write block already ended")
         if self.rev is None:
-            self.rev = int(self._s.execute(
-                update(S.ChangeCounter).where(S.ChangeCounter.id == 1)
-                .values(value=S.ChangeCounter.value + 1).returning(S.ChangeCounter.value)).scalar_one())
+            stmt = self._store._stmt_cache.get("change_counter+1")
+            if stmt is None:
+                t = S.ChangeCounter.__table__
+                stmt = self._store._stmt_cache["change_counter+1"] = (
+                    update(t).where(t.c.id == 1).values(value=t.c.value + 1).returning(t.c.value))
+            # Core on the block's connection: the ORM's per-statement work (synchronising loaded objects, building
+            # the statement) cost more than the statement (first of the transaction: no pending ORM changes)
+            self.rev = int(self._s.connection().execute(stmt).scalar_one())
             self._notify_rev()
         return self.rev
 
@@ -102,10 +107,12 @@ class Writer:
         self._s.flush()
 
     def _upsert(self, model, values: list[dict[str, Any]], keys: list[str], update_cols: list[str] | None) -> None:
-        """INSERT ... ON CONFLICT (keys) DO UPDATE / NOTHING, as an executemany of one cached statement."""
+        """INSERT ... ON CONFLICT (keys) DO UPDATE / NOTHING, as an executemany of one cached statement (Core, on
+        the block's connection: the ORM's bulk path adds per-row bookkeeping; none of these rows is an object
+        of the session)."""
         if not values:
             return
-        self._s.execute(self._store._upsert_stmt(model, tuple(keys), tuple(update_cols or ())), values)
+        self._s.connection().execute(self._store._upsert_stmt(model, tuple(keys), tuple(update_cols or ())), values)
 
     def _ensure_robot(self, robot_id: str, stamp: float) -> dict[str, Any]:
         """Make sure the robot row exists; returns its pending update (written once, at the end of the block)."""
@@ -338,7 +345,8 @@ class Writer:
         self._begin()
         skeleton, arrays = split_state(state)
         A = S.ArtMeta
-        gen = self._s.execute(update(A).where(A.owner == owner).values(generation=A.generation + 1)
+        conn = self._s.connection()  # Core: no ArtMeta object is ever loaded into the session
+        gen = conn.execute(update(A).where(A.owner == owner).values(generation=A.generation + 1)
                               .returning(A.generation)).scalar_one_or_none()
         cache = self._batch.art.get(owner) or self._store._art_cache.get(owner)
         if cache is None or gen is None or cache.get(_GENERATION) != gen - 1:
@@ -363,7 +371,7 @@ class Writer:
             self._upsert(S.ArtMeta, [{"owner": owner, "state": skeleton, "saved_at": time.time(),
                                       "generation": gen}], ["owner"], ["state", "saved_at", "generation"])
         elif cache.get(_SKELETON) != skeleton:  # the skeleton changes when an array changes shape
-            self._s.execute(update(A).where(A.owner == owner).values(state=skeleton, saved_at=time.time()))
+            conn.execute(update(A).where(A.owner == owner).values(state=skeleton, saved_at=time.time()))
         new_cache[_SKELETON] = skeleton
         new_cache[_GENERATION] = gen
         self._art_pending[owner] = new_cache
