@@ -36,11 +36,16 @@ class RevisitConfig:
     weights: ChannelWeights = field(default_factory=ChannelWeights)  # revisit detection along a route
     # sequence-aware evidence along a route (sequence_matching; off with length 0): for every candidate the best
     # diagonal of ``sequence_channel`` z-scores over the robot's recent moving frames, added to its evidence as
-    # ``sequence_weight * max(seq - sequence_floor, 0)``; the channel's own top ``retrieve_k`` rows are candidates
+    # ``sequence_weight * max(seq - sequence_floor, 0)``; the channel's own top ``retrieve_k`` rows are candidates.
+    # The config default is off (tests of the other stages); the daemon's settings turn it on (revisit.sequence_*)
     sequence: SequenceConfig = field(default_factory=SequenceConfig)
     sequence_channel: str = "hog"
     sequence_weight: float = 1.0
     sequence_floor: float = 1.0
+    # a candidate of the robot itself fewer than this many frames back gets no sequence evidence: its frames and the
+    # robot's recent ones correlate through the robot's own slow motion (the corridor's second traversal matched
+    # itself 20-50 frames back); another robot's keyframes always may
+    sequence_min_lag: int = 80
     # single-image lookups and localization on a saved map (appearance may have changed since it was mapped):
     # the condition-robust hog channel, sparse channels normalised over the rows that share a term (measured,
     # docs/revisits.md)
@@ -290,7 +295,9 @@ class RevisitDetector:
                 vec = getattr(vectors, c.sequence_channel, None) if vectors.gradient is not None else None
                 hist.push(vec, *(r.seq_stats or (0.0, 1.0)))
             if len(rows):
-                e = e + self.sequence_evidence(rows, hist)
+                es = self.sequence_evidence(rows, hist)
+                own = (self.index.robot_of(rows) == self.index.robot_code(robot_id))
+                e = e + np.where(own & (self.index.seq_of(rows) > seq - c.sequence_min_lag), 0.0, es)
         if r.still or vectors.gradient is None:  # standing still, or a frame without information (near-black)
             e = np.zeros_like(e)
         if len(rows) == 0:

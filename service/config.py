@@ -156,8 +156,10 @@ class RevisitSettings(_Section):
                                          "frame above which a frame adds no revisit evidence (standing still)")
     recent_moving: bool = Field(True, description="recent_window counts moving frames only (frames of a standing "
                                 "robot between them are recent too)")
-    sequence_length: int = Field(0, ge=0, le=100, description="sequence-aware evidence: frames in the best-aligned "
+    sequence_length: int = Field(10, ge=0, le=100, description="sequence-aware evidence: frames in the best-aligned "
                                  "diagonal of similarities over the robot's recent frames (SeqSLAM; 0: off)")
+    sequence_min_lag: int = Field(80, ge=0, description="no sequence evidence for the robot's own frames fewer than "
+                                  "this many frames back (they correlate through its slow motion)")
     sequence_channel: str = Field("hog", pattern="^(hog|gradient)$", description="channel the sequences compare")
     sequence_velocities: list[float] = Field([0.8, 1.0, 1.25], min_length=1, description="stored keyframes per "
                                              "robot frame the diagonals may advance by")

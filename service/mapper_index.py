@@ -59,7 +59,8 @@ def revisit_config(settings) -> RevisitConfig:
         cache_size=r.cache_size, stationary_similarity=r.stationary_similarity, recent_moving=r.recent_moving,
         lookup_margin_ranks=r.lookup_margin_ranks,
         sequence=SequenceConfig(r.sequence_length, tuple(r.sequence_velocities)),
-        sequence_channel=r.sequence_channel, sequence_weight=r.sequence_weight, route_margin_ranks=r.route_margin_ranks)
+        sequence_channel=r.sequence_channel, sequence_weight=r.sequence_weight, sequence_min_lag=r.sequence_min_lag,
+        route_margin_ranks=r.route_margin_ranks)
 
 
 def _step_weights(max_step: int, default: tuple[float, ...]) -> tuple[float, ...]:

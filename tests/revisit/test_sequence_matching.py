@@ -125,7 +125,7 @@ def test_sequence_evidence_finds_the_second_traversal():
 
     frames, truth = two_traversals(40)
     for length in (0, 8):
-        det = _detector(length, (0.8, 1.0, 1.25), 4)
+        det = _detector(length, (0.8, 1.0, 1.25), 4, sequence_min_lag=0)
         hits = claims = 0
         for i, f in enumerate(frames):
             v = det.describe(f)
@@ -135,6 +135,25 @@ def test_sequence_evidence_finds_the_second_traversal():
                 hits += d.revisit.key in truth[i]
             det.add("r", i, i, v)
         assert claims >= 30 and hits == claims, length
+
+
+def test_own_recent_frames_get_no_sequence_evidence():
+    from .synth import two_traversals
+
+    frames, _ = two_traversals(30)
+    for min_lag, boosted in ((0, True), (100, False)):
+        det = _detector(8, (1.0,), 2, sequence_min_lag=min_lag)
+        det.sequence_evidence = lambda rows, hist: np.full(len(rows), 1000.0)  # noqa: ARG005
+        top = []
+        for i, f in enumerate(frames):
+            v = det.describe(f)
+            d = det.detect("r", i, v)
+            top.append(max((c.score for c in d.candidates), default=0.0))
+            det.add("r", i, i, v)
+        assert (max(top) >= 1000) is boosted  # every candidate here is < 60 frames back
+        det.add("other", 0, 100, det.describe(frames[5]))
+        d = det.detect("r", 60, det.describe(frames[5]))
+        assert max(c.score for c in d.candidates) >= 1000  # another robot's keyframe always may
 
 
 def test_recent_window_counts_moving_frames_and_dark_frames_add_no_evidence():
