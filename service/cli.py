@@ -67,10 +67,37 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: environment variable: threads per native thread pool (OpenBLAS / MKL / OpenMP, i.e. numpy's BLAS and faiss)
+BLAS_THREADS_ENV = "SEMSLAM_BLAS_THREADS"
+
+
+def limit_native_threads() -> int:
+    """One thread per native pool unless ``SEMSLAM_BLAS_THREADS`` says otherwise. semslam parallelises by robot
+    (daemon workers), and its matrix products are small: measured on the 2-core machine, OpenBLAS' own thread
+    pool under load made a (2600 x 288) matrix-vector product 66 ms instead of 0.1 ms, and a daemon with one robot
+    sustained 5.4 frames/s instead of 26.6 (benchmarks/bench_ingest.py). Set before the libraries start their
+    pools (environment) and for those already loaded (threadpoolctl). Returns the limit."""
+    import os
+
+    raw = os.environ.get(BLAS_THREADS_ENV, "1")
+    try:
+        n = max(1, int(raw))
+    except ValueError:
+        n = 1
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, str(n))
+    import numpy  # noqa: F401 - loads the BLAS library so that threadpoolctl finds it
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=n)
+    return n
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     configure_logging(args.verbose)
+    limit_native_threads()
     if not getattr(args, "func", None):
         parser.print_help()
         return 2

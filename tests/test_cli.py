@@ -31,3 +31,19 @@ def test_help_lists_every_subcommand(capsys):
     listed = capsys.readouterr().out
     for name in ("serve", "replay", "run-sequence", "evaluate", "simulate", "export", "demo"):
         assert name in listed
+
+
+def test_native_thread_pools_are_limited_to_one_thread_unless_configured():
+    """Every command runs numpy's BLAS (and OpenMP) with one thread per pool: the daemon parallelises by robot;
+    SEMSLAM_BLAS_THREADS overrides it."""
+    import os
+
+    code = ("from service import cli; n = cli.limit_native_threads(); import threadpoolctl; "
+            "pools = threadpoolctl.threadpool_info(); assert pools; "
+            "print(n, sorted({p['num_threads'] for p in pools}))")
+    env = {k: v for k, v in os.environ.items() if not k.endswith("_NUM_THREADS") and k != "SEMSLAM_BLAS_THREADS"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and out.stdout.split("\n")[0] == "1 [1]", out.stderr
+    out = subprocess.run([sys.executable, "-c", code], env={**env, "SEMSLAM_BLAS_THREADS": "2"},
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and out.stdout.split("\n")[0] == "2 [2]", out.stderr
