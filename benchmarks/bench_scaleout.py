@@ -35,7 +35,6 @@ import tempfile
 import threading
 import time
 import urllib.request
-from collections import defaultdict
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -52,22 +51,10 @@ from tests.deploy._fleet import (  # noqa: E402
     free_port,
     open_client,
     open_router,
+    robots_per_daemon,
     stats_by_daemon,
     wait_live,
 )
-
-
-def balanced_robots(daemons: list[str], n: int) -> list[str]:
-    per = max(1, n // len(daemons))
-    got: dict[str, list[str]] = defaultdict(list)
-    i = 0
-    while any(len(got[d]) < per for d in daemons):
-        r = f"bot{i}"
-        o = rendezvous_owner(r, daemons)
-        if len(got[o]) < per:
-            got[o].append(r)
-        i += 1
-    return [r for d in daemons for r in got[d]]
 
 
 def tour_jpegs(robots: list[str], frames: int, size: tuple[int, int]) -> dict[str, list[bytes]]:
@@ -231,7 +218,7 @@ def run(n: int, args) -> dict:
         for k, p in enumerate(procs):  # one after the other: the first creates the map
             p.start()
             wait_live(client, ids[:k + 1], timeout=180, procs=procs[:k + 1])
-        robots = balanced_robots(ids, args.robots)
+        robots = robots_per_daemon(ids, max(1, args.robots // len(ids)))
         loop = ClosedLoop(client, tour_jpegs(robots, args.frames, args.size), args.window).start()
         time.sleep(args.warmup)
         p0, t0 = processed_total(client, ids), time.monotonic()

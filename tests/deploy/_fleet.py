@@ -238,3 +238,21 @@ class Robots:
         self.stop()
         with contextlib.suppress(Exception):
             self._sub.undeclare()
+
+
+def robots_per_daemon(daemons: list[str], per_daemon: int) -> list[str]:
+    """Robot ids ``bot<i>`` such that each daemon owns ``per_daemon`` of them (rendezvous over ``daemons``),
+    grouped by daemon in the order given."""
+    from collections import defaultdict
+
+    from service.assignment import rendezvous_owner
+
+    out: dict[str, list[str]] = defaultdict(list)
+    i = 0
+    while any(len(out[d]) < per_daemon for d in daemons):
+        r = f"bot{i}"
+        o = rendezvous_owner(r, daemons)
+        if len(out[o]) < per_daemon:
+            out[o].append(r)
+        i += 1
+    return [r for d in daemons for r in out[d]]

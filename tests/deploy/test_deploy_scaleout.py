@@ -27,6 +27,7 @@ from tests.deploy._fleet import (
     jpeg_frames,
     open_client,
     open_router,
+    robots_per_daemon,
     sql,
     stats_by_daemon,
     wait_live,
@@ -88,30 +89,28 @@ def test_stats_query_gets_every_replicas_reply():
         router.close()
 
 
-def _robots_for(daemons: list[str], per_daemon: int) -> list[str]:
-    """Robot ids such that each daemon owns ``per_daemon`` of them (rendezvous over ``daemons``)."""
-    out: dict[str, list[str]] = defaultdict(list)
-    i = 0
-    while any(len(out[d]) < per_daemon for d in daemons):
-        r = f"bot{i}"
-        o = rendezvous_owner(r, daemons)
-        if len(out[o]) < per_daemon:
-            out[o].append(r)
-        i += 1
-    return [r for d in daemons for r in out[d]]
-
-
-@pytest.mark.postgres
-@pytest.mark.slow
-def test_handover_after_kill_9_on_postgres(tmp_path):
+@pytest.fixture
+def postgres_map_and_router(request):
+    """A fresh PostgreSQL database for the test (skipped visibly without a server) and a Zenoh router on a free
+    loopback port: (database URL, router port, router session). The test closes the router; the database is
+    dropped afterwards."""
     pytest.importorskip("service.mapper", reason="the daemon's mapper is not built yet")
-    name = f"semslam_handover_{os.getpid()}"
+    name = f"semslam_{request.node.name[5:25]}_{os.getpid()}".lower()
     try:
         url = create_database(name)
     except Exception as exc:  # no server: skip visibly
         pytest.skip(f"PostgreSQL not reachable: {exc}")
     port = free_port()
-    router = open_router(port)
+    try:
+        yield url, port, open_router(port)
+    finally:
+        drop_database(name)
+
+
+@pytest.mark.postgres
+@pytest.mark.slow
+def test_handover_after_kill_9_on_postgres(tmp_path, postgres_map_and_router):
+    url, port, router = postgres_map_and_router
     ida, idb = "semslam-postgres-a", "semslam-postgres-b"
     a = Serve(tmp_path, daemon_env(port, url, ida), "a")
     b = Serve(tmp_path, daemon_env(port, url, idb), "b")
@@ -122,7 +121,7 @@ def test_handover_after_kill_9_on_postgres(tmp_path):
         wait_live(client, [ida], procs=[a])  # one after the other: the first creates the map
         b.start()
         wait_live(client, [ida, idb], procs=[a, b])
-        ids = _robots_for([ida, idb], 2)
+        ids = robots_per_daemon([ida, idb], 2)
         owner = {r: rendezvous_owner(r, [ida, idb]) for r in ids}
         robots = Robots(client, ids, jpeg_frames(30)).start(hz_per_robot=2.0)
         deadline = time.monotonic() + 60
@@ -183,23 +182,15 @@ def test_handover_after_kill_9_on_postgres(tmp_path):
         if client is not None:
             client.close()
         router.close()
-        drop_database(name)
 
 
 @pytest.mark.postgres
 @pytest.mark.slow
-def test_two_daemons_mapping_every_robot_store_each_frame_once(tmp_path):
+def test_two_daemons_mapping_every_robot_store_each_frame_once(tmp_path, postgres_map_and_router):
     """The worst overlap: two daemons on one map both mapping every robot (assignment = all) in one Zenoh
     network. Every frame reaches both; the second write of each is refused (rejected.duplicate_frame), so the map
     holds each (robot, seq) once and exactly the frames the daemons count as processed."""
-    pytest.importorskip("service.mapper", reason="the daemon's mapper is not built yet")
-    name = f"semslam_overlap_{os.getpid()}"
-    try:
-        url = create_database(name)
-    except Exception as exc:  # no server: skip visibly
-        pytest.skip(f"PostgreSQL not reachable: {exc}")
-    port = free_port()
-    router = open_router(port)
+    url, port, router = postgres_map_and_router
     ids = ["semslam-postgres-a", "semslam-postgres-b"]
     procs = [Serve(tmp_path, daemon_env(port, url, d, SEMSLAM_DAEMON__ASSIGNMENT="all"), d[-1]) for d in ids]
     client = robots = None
@@ -240,4 +231,3 @@ def test_two_daemons_mapping_every_robot_store_each_frame_once(tmp_path):
         if client is not None:
             client.close()
         router.close()
-        drop_database(name)
