@@ -29,7 +29,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import sys
 import tempfile
 import threading
@@ -53,6 +52,7 @@ from tests.deploy._fleet import (  # noqa: E402
     open_router,
     robots_per_daemon,
     stats_by_daemon,
+    stop_all,
     wait_live,
 )
 
@@ -240,10 +240,7 @@ def run(n: int, args) -> dict:
     finally:
         if loop is not None:
             loop.stop()
-        for p in procs:
-            p.signal(signal.SIGTERM)
-        for p in procs:
-            p.wait(60)
+        stop_all(procs)
         client.close()
         router.close()
         drop_database(name)

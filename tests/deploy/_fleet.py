@@ -256,3 +256,11 @@ def robots_per_daemon(daemons: list[str], per_daemon: int) -> list[str]:
             out[o].append(r)
         i += 1
     return [r for d in daemons for r in out[d]]
+
+
+def stop_all(procs, sig: int = signal.SIGTERM, timeout: float = 60.0) -> None:
+    """Signal every daemon first, then wait for each (they stop in parallel)."""
+    for p in procs:
+        p.signal(sig)
+    for p in procs:
+        p.wait(timeout)

@@ -30,6 +30,7 @@ from tests.deploy._fleet import (
     robots_per_daemon,
     sql,
     stats_by_daemon,
+    stop_all,
     wait_live,
 )
 from tests.deploy.test_deploy_files import _ports, compose  # noqa: F401  (the fixture)
@@ -224,10 +225,7 @@ def test_two_daemons_mapping_every_robot_store_each_frame_once(tmp_path, postgre
     finally:
         if robots is not None:
             robots.close()
-        for p in procs:
-            p.signal(signal.SIGTERM)
-        for p in procs:
-            p.wait(60)
+        stop_all(procs)
         if client is not None:
             client.close()
         router.close()
