@@ -1,5 +1,6 @@
 """One "daemon" for tests/service/test_service_shared_state.py: a store + Mapper on a shared map, claiming its
-owner as ``semslam serve`` does, mapping generated frames of one robot; prints a JSON line with its owner.
+owner as ``semslam serve`` does (then prints ``{"claimed": owner}`` and waits for a line on stdin), mapping
+generated frames of one robot; prints a JSON line with its owner.
 
     python -m tests.service._state_writer URL DAEMON_ID|- ROBOT SEED FRAMES
 """
@@ -23,6 +24,8 @@ def main(argv: list[str]) -> int:
                              daemon={"daemon_id": None if daemon_id == "-" else daemon_id})
     store = open_map_store_from(settings.storage)
     owner = claim_owner(store, settings, default_daemon_id())
+    print(json.dumps({"claimed": owner}), flush=True)  # the test waits for both writers' claims, then says go:
+    sys.stdin.readline()  # so both hold their owners at once and write at once, however fast either starts
     mapper = Mapper(store, settings, owner=owner)
     frames = route(world(width=n * 24 + 200, seed=seed), n)
     start = (store.robot_state(robot).last_seq or 0) + 1 if store.robot_state(robot) else 0

@@ -23,12 +23,25 @@ pytestmark = pytest.mark.postgres
 def _start(url: str, daemon_id: str | None, robot: str, seed: int, frames: int) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     return subprocess.Popen([sys.executable, "-m", "tests.service._state_writer", url, daemon_id or "-", robot,
-                             str(seed), str(frames)], cwd=REPO, env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+                             str(seed), str(frames)], cwd=REPO, env=env, stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _claimed(proc: subprocess.Popen) -> str:
+    """The owner the writer claimed (it then holds it until told to go)."""
+    line = proc.stdout.readline()
+    assert line, proc.stderr.read()[-3000:] if proc.poll() is not None else "no claim"
+    return json.loads(line)["claimed"]
+
+
+def _go(*procs: subprocess.Popen) -> None:
+    for p in procs:
+        p.stdin.write("go\n")
+        p.stdin.flush()
 
 
 def _owner(proc: subprocess.Popen) -> str:
-    out, err = proc.communicate(timeout=120)
+    out, err = proc.communicate(timeout=120)  # stdin is closed here (the writer has had its go)
     assert proc.returncode == 0, err[-3000:]
     return json.loads(out.strip().splitlines()[-1])["owner"]
 
@@ -40,7 +53,10 @@ def test_two_daemons_writing_at_once_never_break_the_map(pg_server):  # noqa: F8
     owners: set[str] = set()
     for k, (a, b) in enumerate(rounds):
         pa, pb = _start(url, a, "rA", 10 + k, 10), _start(url, b, "rB", 20 + k, 10)
+        claims = {_claimed(pa), _claimed(pb)}  # both alive and holding their owners
+        _go(pa, pb)
         got = {_owner(pa), _owner(pb)}
+        assert got == claims
         assert len(got) == 2, f"round {k}: both daemons used owner {got}"
         assert a is None or a in got and (b is None or b in got)
         owners |= got
