@@ -10,28 +10,18 @@ shared machine.
 from __future__ import annotations
 
 import argparse
-import random
 import sys
 import time
 from pathlib import Path
 from unittest import mock
 
-import networkx as nx
 import numpy as np
 from scipy.spatial import cKDTree
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import api.layout as api_layout  # noqa: E402
-
-
-def tour(n: int, loops: int, seed: int = 0) -> nx.MultiGraph:
-    g = nx.MultiGraph()
-    nx.add_path(g, range(1, n + 1))
-    r = random.Random(seed)
-    for _ in range(loops):
-        g.add_edge(r.randrange(1, n + 1), r.randrange(1, n + 1))
-    return g
+from tests.api.mapgen import loop_tour as tour  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:

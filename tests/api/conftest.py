@@ -73,3 +73,27 @@ def ro_queries(ro_store) -> MapQueries:
 @pytest.fixture
 def rw_queries(rw_store) -> MapQueries:
     return MapQueries(rw_store, None, Settings())
+
+
+#: the operator token as an HTTP header
+AUTH = {"Authorization": f"Bearer {TOKEN}"}
+
+
+@pytest.fixture(scope="module")
+def client(ro_queries):
+    """An HTTP test client of the read-only map."""
+    from fastapi.testclient import TestClient
+
+    from api.http_transport import create_app
+
+    return TestClient(create_app(ro_queries, Settings()))
+
+
+@pytest.fixture
+def rw_client(rw_queries):
+    """An HTTP test client of a writable copy of the map."""
+    from fastapi.testclient import TestClient
+
+    from api.http_transport import create_app
+
+    return TestClient(create_app(rw_queries, Settings()))

@@ -211,3 +211,17 @@ def _runs(seq: list[int]) -> list[int]:
         if not out or out[-1] != p:
             out.append(p)
     return out
+
+
+def loop_tour(n: int, loops: int, seed: int = 0):
+    """A place graph for layout tests and benchmarks: a path of ``n`` places with ``loops`` random extra edges."""
+    import random
+
+    import networkx as nx
+
+    g = nx.MultiGraph()
+    nx.add_path(g, range(1, n + 1))
+    r = random.Random(seed)
+    for _ in range(loops):
+        g.add_edge(r.randrange(1, n + 1), r.randrange(1, n + 1))
+    return g

@@ -16,10 +16,7 @@ from fastapi.testclient import TestClient
 from api.http_transport import HttpServer, create_app
 from api.query import MapQueries
 
-from .conftest import TOKEN, Settings
-
-AUTH = {"Authorization": f"Bearer {TOKEN}"}
-
+from .conftest import AUTH, TOKEN, Settings
 
 PLACES = " (accepted parameters: robot, label, since, until, word, limit, offset, newest_first)"
 GRAPH = " (accepted parameters: robot, since, until, around, hops, kinds, layout)"
@@ -29,16 +26,6 @@ LOOKUP = " (accepted parameters: frame_id, k)"
 
 def err(status: int, error: str, message: str) -> dict:
     return {"api_version": "v1", "status": status, "error": error, "message": message}
-
-
-@pytest.fixture(scope="module")
-def client(ro_queries):
-    return TestClient(create_app(ro_queries, Settings()))
-
-
-@pytest.fixture
-def rw_client(rw_queries):
-    return TestClient(create_app(rw_queries, Settings()))
 
 
 # ----------------------------------------------------------------------------------------------- reads

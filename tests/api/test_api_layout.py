@@ -3,8 +3,6 @@ networkx computes, components do not overlap, output is deterministic and inside
 
 from __future__ import annotations
 
-import random
-
 import networkx as nx
 import numpy as np
 import pytest
@@ -12,19 +10,12 @@ from scipy.stats import spearmanr
 
 from api.layout import MARGIN, layout, layout_with_spacing, resolve_collisions
 
-
-def _tour(n: int, loops: int, seed: int = 0) -> nx.MultiGraph:
-    g = nx.MultiGraph()
-    nx.add_path(g, range(1, n + 1))
-    r = random.Random(seed)
-    for _ in range(loops):
-        g.add_edge(r.randrange(1, n + 1), r.randrange(1, n + 1))
-    return g
+from .mapgen import loop_tour
 
 
 @pytest.mark.parametrize("n", [5, 60, 400])
 def test_distances_follow_graph_distances(n):
-    g = _tour(n, loops=n // 40)
+    g = loop_tour(n, loops=n // 40)
     pos = layout(g)
     hops = dict(nx.all_pairs_shortest_path_length(g))
     nodes = list(g.nodes)
@@ -37,7 +28,7 @@ def test_distances_follow_graph_distances(n):
 
 
 def test_bounds_determinism_and_components():
-    g = _tour(50, 2)
+    g = loop_tour(50, 2)
     nx.add_path(g, range(100, 130))
     g.add_node(500)
     pos = layout(g)
@@ -76,7 +67,7 @@ def _min_gap(pos: dict) -> float:
 @pytest.mark.parametrize("graph", [
     nx.star_graph(200),  # MDS puts every leaf on one spot
     nx.MultiGraph([(1, 2), (2, 3), (3, 4), (4, 5), (5, 6), (6, 7), (7, 8), (8, 3), (6, 4), (2, 9), (9, 10)]),
-    _tour(1500, 40),
+    loop_tour(1500, 40),
     nx.disjoint_union_all([nx.path_graph(30), nx.star_graph(40), nx.complete_graph(12), nx.empty_graph(5)]),
 ], ids=["star", "demo-like", "tour-1500", "components"])
 def test_no_two_places_closer_than_the_spacing(graph):

@@ -7,25 +7,11 @@ import io
 
 import networkx as nx
 import pytest
-from fastapi.testclient import TestClient
 
-from api.http_transport import create_app
 from semslam_core.place_words import LISTED_SCORE, listed
 
-from .conftest import TOKEN, Settings
+from .conftest import AUTH
 from .test_api_zenoh import BEARER, Pair
-
-AUTH = {"Authorization": f"Bearer {TOKEN}"}
-
-
-@pytest.fixture(scope="module")
-def client(ro_queries):
-    return TestClient(create_app(ro_queries, Settings()))
-
-
-@pytest.fixture
-def rw_client(rw_queries):
-    return TestClient(create_app(rw_queries, Settings()))
 
 
 @pytest.fixture(scope="module")
