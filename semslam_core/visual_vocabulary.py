@@ -1,7 +1,8 @@
 """Incremental visual vocabulary of binary (ORB) words, RTAB-Map style (beyond the thesis; cf. its 3.1.4 "tracking
 unique patches").
 
-Each 256-bit ORB descriptor is quantised to its nearest word (Hamming distance, faiss binary flat index). When the
+Each 256-bit ORB descriptor is quantised to its nearest word (exact Hamming search over every word:
+``hamming.nearest``, the same answer as faiss' binary flat index, ~2x cheaper; issue 16). When the
 nearest word is farther than ``new_word_distance`` bits and the vocabulary holds fewer than ``max_words`` words,
 the descriptor becomes a new word. Words never move, so the word id of a stored keyframe stays valid for ever and
 the vocabulary's state is append-only (cheap to save every frame). ``max_words`` bounds the quantisation cost:
@@ -20,10 +21,12 @@ import threading
 import faiss
 import numpy as np
 
+from . import hamming
+
 DESCRIPTOR_BYTES = 32  # ORB: 256 bits
 
-# Per frame the index sees a few hundred queries: OpenMP threads cost more than they give (measured 8x slower per
-# frame with faiss' default threads on the shared 2-core machine). One thread for the process' faiss calls.
+# Per frame the batch's range search sees a few hundred queries: OpenMP threads cost more than they give (measured
+# 8x slower per frame with faiss' default threads on the shared 2-core machine). One thread for the process' faiss.
 faiss.omp_set_num_threads(1)
 
 
@@ -35,8 +38,8 @@ class VisualVocabulary:
             raise ValueError(f"max_words must be >= 1, got {max_words}")
         self.new_word_distance = int(new_word_distance)
         self.max_words = int(max_words)
-        self._index = faiss.IndexBinaryFlat(8 * DESCRIPTOR_BYTES)
         self._words = np.zeros((0, DESCRIPTOR_BYTES), np.uint8)
+        self._lanes = np.zeros((hamming.LANES, 0), np.uint64)  # the words column-wise, as hamming.nearest reads them
         self._n = 0
         self._ids = np.zeros(0, np.int64)  # map-wide id per row, -1: not stored yet
         self._row_of: dict[int, int] = {}  # map-wide id -> row
@@ -59,29 +62,18 @@ class VisualVocabulary:
 
     def nearest(self, descriptors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(word ids, Hamming distances) of the nearest words; ids -1 / distance 257 when the vocabulary is empty."""
-        d = self._check(descriptors)
-        if self._n == 0 or len(d) == 0:
-            return np.full(len(d), -1, np.int64), np.full(len(d), 8 * DESCRIPTOR_BYTES + 1, np.int64)
-        dist, ids = self._index.search(d, 1)
-        return ids[:, 0].astype(np.int64), dist[:, 0].astype(np.int64)
+        ids, dist, _ = self.snapshot_nearest(descriptors)
+        return ids, dist
 
     def snapshot_nearest(self, descriptors: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
-        """``nearest`` among the words that exist now, ``(ids, distances, n_words)``, on a private copy of the
-        index (of a full vocabulary: its own, which no longer changes): safe while another thread quantises (words
-        are append-only and never move, so the first n rows stay valid). Pass the result to
+        """``nearest`` among the words that exist now, ``(ids, distances, n_words)``: safe while another thread
+        quantises (words are append-only and never move: the first n rows of the word arrays stay valid, and a
+        grown array is filled before it is swapped in), with no copy of the words. Pass the result to
         ``quantize(prior=...)``, which then only searches the words added since."""
         d = self._check(descriptors)
-        n = self._n  # read before _words: a growing _words holds the first n rows before it is swapped in
-        if n >= self.max_words:  # full: the index never changes again, search it as it is (no copy)
-            ids, dist = self.nearest(d)
-            return ids, dist, n
-        words = self._words[:n]
-        if n == 0 or len(d) == 0:
-            return (np.full(len(d), -1, np.int64), np.full(len(d), 8 * DESCRIPTOR_BYTES + 1, np.int64), n)
-        index = faiss.IndexBinaryFlat(8 * DESCRIPTOR_BYTES)
-        index.add(np.ascontiguousarray(words))
-        dist, ids = index.search(d, 1)
-        return ids[:, 0].astype(np.int64), dist[:, 0].astype(np.int64), n
+        n = self._n  # read before _lanes: a growing _lanes holds the first n rows before it is swapped in
+        ids, dist = hamming.nearest(d, self._lanes, 0, n)
+        return ids, dist, n
 
     def quantize(self, descriptors: np.ndarray, learn: bool = True,
                  prior: tuple[np.ndarray, np.ndarray, int] | None = None) -> np.ndarray:
@@ -96,12 +88,10 @@ class VisualVocabulary:
             if len(ids) != len(d) or n > self._n:
                 raise ValueError("prior does not belong to these descriptors / this vocabulary")
             if self._n > n and len(d):  # words added since the snapshot; ties keep the older (lower) id
-                tail = faiss.IndexBinaryFlat(8 * DESCRIPTOR_BYTES)
-                tail.add(np.ascontiguousarray(self._words[n : self._n]))
-                td, ti = tail.search(d, 1)
-                better = td[:, 0] < dist
-                ids[better] = ti[better, 0].astype(np.int64) + n
-                dist[better] = td[better, 0]
+                ti, td = hamming.nearest(d, self._lanes, n, self._n)
+                better = td < dist
+                ids[better] = ti[better] + n
+                dist[better] = td[better]
         far = dist > self.new_word_distance
         if not learn:
             ids[far] = -1
@@ -140,25 +130,21 @@ class VisualVocabulary:
             cap = max(need, 2 * len(self._words), 1024)
             grown = np.zeros((cap, DESCRIPTOR_BYTES), np.uint8)
             grown[: self._n] = self._words[: self._n]
+            lanes = np.zeros((hamming.LANES, cap), np.uint64)
+            lanes[:, : self._n] = self._lanes[:, : self._n]
             self._words = grown
+            self._lanes = lanes
             with self._ids_lock:
                 gids = np.full(cap, -1, np.int64)
                 gids[: self._n] = self._ids[: self._n]
                 self._ids = gids
         self._words[self._n : need] = rows
+        self._lanes[:, self._n : need] = hamming.as_lanes(rows).T
         if ids is not None:
             with self._ids_lock:
                 self._ids[self._n : need] = ids
                 self._row_of.update(zip(ids.tolist(), range(self._n, need), strict=True))
-        if self._n >= self.max_words:
-            # a full vocabulary's index is searched without the caller's lock (snapshot_nearest), so it is never
-            # changed in place: words appended beyond max_words (add_known: other daemons') go into a new one
-            index = faiss.IndexBinaryFlat(8 * DESCRIPTOR_BYTES)
-            index.add(np.ascontiguousarray(self._words[:need]))
-            self._index = index
-        else:
-            self._index.add(np.ascontiguousarray(rows))
-        self._n = need
+        self._n = need  # last: a search reading the new n finds the rows written
 
     # ---- map-wide ids (several processes sharing one vocabulary)
     @property

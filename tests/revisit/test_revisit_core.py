@@ -289,20 +289,24 @@ def test_robust_estimators_agree_and_degenerate_points_give_no_verdict():
         GeometricVerifier(GeometryConfig(method="lmeds"))
 
 
-def test_full_vocabulary_index_is_never_changed_while_it_may_be_searched():
-    """snapshot_nearest searches a full vocabulary's index without a lock; words other daemons stored, appended
-    beyond max_words (add_known), go into a new index: the one a search may hold keeps its rows, the new one
-    finds the new words."""
+def test_words_a_search_may_hold_are_never_changed():
+    """snapshot_nearest searches without a lock: words appended meanwhile (add_known beyond max_words: other
+    daemons') go past the rows a search holds, or into a grown copy; the held rows keep their words, and the next
+    snapshot finds the new ones."""
     rng = np.random.default_rng(3)
     voc = VisualVocabulary(new_word_distance=40, max_words=50)
-    voc.add_known(np.arange(50), rng.integers(0, 256, (50, 32), dtype=np.uint8))
-    held = voc._index
-    extra = rng.integers(0, 256, (5, 32), dtype=np.uint8)
-    assert voc.add_known(np.arange(100, 105), extra) == 5 and len(voc) == 55
-    assert held.ntotal == 50 and voc._index is not held
-    ids, dist, n = voc.snapshot_nearest(extra)
-    assert n == 55 and ids.tolist() == [50, 51, 52, 53, 54] and dist.tolist() == [0] * 5
+    first = rng.integers(0, 256, (50, 32), dtype=np.uint8)
+    voc.add_known(np.arange(50), first)
+    held, n = voc._lanes, len(voc)
+    held_copy = held[:, :n].copy()
+    extra = rng.integers(0, 256, (2000, 32), dtype=np.uint8)  # beyond the capacity: the arrays grow
+    assert voc.add_known(np.arange(100, 2100), extra) == 2000 and len(voc) == 2050
+    np.testing.assert_array_equal(held[:, :n], held_copy)
+    assert voc._lanes is not held
+    ids, dist, n = voc.snapshot_nearest(extra[:5])
+    assert n == 2050 and ids.tolist() == [50, 51, 52, 53, 54] and dist.tolist() == [0] * 5
     assert voc.global_ids(ids).tolist() == [100, 101, 102, 103, 104]
+    np.testing.assert_array_equal(voc.nearest(first[:3])[0], [0, 1, 2])
 
 
 @settings(max_examples=25, deadline=None)
