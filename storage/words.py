@@ -71,13 +71,12 @@ def add_scores(w: Writer, place_id: int, scores: Mapping[str, float]) -> None:
         if v > 0.0:
             rows.append({"place_id": int(place_id), "word": _check_word(word), "total": v})
     rev = w._begin()
-    p = w._place(place_id)
-    p.word_frames = S.Place.word_frames + 1  # evaluated by the database: concurrent writers both count
-    p.rev = rev
+    # word_frames + 1 evaluated by the database (concurrent writers both count); NotFoundError for no such place
+    w._update_place("place_word_frame", place_id, p_rev=rev)
     if rows:
         sql, order = _increment_sql(w)
         params = [tuple(r[k] for k in order) for r in rows] if order is not None else rows
-        w._s.connection().exec_driver_sql(sql, params)
+        w._conn().exec_driver_sql(sql, params)
 
 
 def set_state(w: Writer, place_id: int, word: str, state: str | None) -> None:

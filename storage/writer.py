@@ -8,16 +8,18 @@ stamped on every place / edge row it changes (see ``storage.store``).
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from collections.abc import Iterable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from sqlalchemy import case, delete, func, select, update
+from sqlalchemy import delete, func, select, update
 from sqlalchemy.orm import Session as OrmSession
 
 from . import schema as S  # noqa: N812  (S.Place, S.Frame, ... read like the tables)
+from . import statements as _sql
 from . import words as _words
 from .records import FrameRecord, NotFoundError, StorageError
 from .state_codec import split_state
@@ -30,6 +32,7 @@ _SKELETON = "\0skeleton"  # key of the saved JSON skeleton in the per-owner ART 
 #: PostgreSQL NOTIFY channel of committed write transactions (payload: the rev); storage.follow listens
 NOTIFY_CHANNEL = "semslam_map"
 _GENERATION = "\0generation"  # key of the owner's generation that cache is the state of
+_ROBOT_POINTERS = ("last_place_id", "last_frame_id", "last_seq", "last_session_id")
 
 
 class _Batch:
@@ -74,23 +77,25 @@ class Writer:
         self._robots_new: set[str] = set()
         self._closed = False
         self._committed = False
+        self._connection = None  # the block's Connection (Session.connection() costs more than a statement)
+        self._places_ok: set[int] = set()  # places this block found or made (places are never deleted)
 
     @property
     def committed(self) -> bool:
         return self._committed
 
+    def _conn(self):
+        if self._connection is None:
+            self._connection = self._s.connection()
+        return self._connection
+
     def _begin(self) -> int:
         if self._closed:
             raise StorageError("write block already ended")
         if self.rev is None:
-            stmt = self._store._stmt_cache.get("change_counter+1")
-            if stmt is None:
-                t = S.ChangeCounter.__table__
-                stmt = self._store._stmt_cache["change_counter+1"] = (
-                    update(t).where(t.c.id == 1).values(value=t.c.value + 1).returning(t.c.value))
-            # Core on the block's connection: the ORM's per-statement work (synchronising loaded objects, building
-            # the statement) cost more than the statement (first of the transaction: no pending ORM changes)
-            self.rev = int(self._s.connection().execute(stmt).scalar_one())
+            # driver SQL on the block's connection (storage.statements): the ORM's per-statement work
+            # (synchronising loaded objects, building the statement) cost more than the statement
+            self.rev = int(_sql.run(self, "change_counter+1", {}).scalar_one())
             self._notify_rev()
         return self.rev
 
@@ -129,12 +134,22 @@ class Writer:
         return u
 
     def _write_robot_updates(self) -> None:
-        R = S.Robot
+        # one statement for every robot row: a pointer not moved by this block is NULL (keeps the stored one;
+        # no pointer is ever set to NULL)
         for robot_id, u in self._robot_updates.items():
-            values: dict[str, Any] = {k: v for k, v in u.items() if k != "last_seen"}
-            values["last_seen"] = case((R.last_seen < u["last_seen"], u["last_seen"]), else_=R.last_seen)
-            self._s.execute(update(R).where(R.id == robot_id).values(**values))
+            _sql.run(self, "robot_update", {"r_id": robot_id, "r_last_seen": u["last_seen"],
+                                            **{f"r_{c}": u.get(c) for c in _ROBOT_POINTERS}})
         self._robot_updates.clear()
+
+    def _check_place(self, place_id: int) -> int:
+        """``place_id`` as an int; ``NotFoundError`` when no place has it (places are never deleted, so one this
+        block added or updated needs no statement)."""
+        pid = int(place_id)
+        if pid not in self._places_ok:
+            if _sql.run(self, "place_exists", {"p_id": pid}).first() is None:
+                raise NotFoundError(f"no place {place_id}")
+            self._places_ok.add(pid)
+        return pid
 
     def _place(self, place_id: int) -> S.Place:
         p = self._s.get(S.Place, place_id)
@@ -166,45 +181,56 @@ class Writer:
         rev = self._begin()
         stamp = float(stamp)
         robot = self._ensure_robot(robot_id, stamp)
-        p = S.Place(first_seen=stamp, last_seen=stamp, visit_count=1, created_by=robot_id, label=label, rev=rev)
-        self._s.add(p)
-        self._s.flush()
-        self._upsert(S.PlaceRobot, [{"place_id": p.id, "robot_id": robot_id}], ["place_id", "robot_id"], None)
-        self._place_robots_new.add((p.id, robot_id))
-        robot["last_place_id"] = p.id
-        return p.id
+        pid = int(_sql.run(self, "add_place", {"first_seen": stamp, "last_seen": stamp, "created_by": robot_id,
+                                               "label": label, "rev": rev}).scalar_one())
+        _sql.run(self, "place_robot_insert", {"place_id": pid, "robot_id": robot_id})
+        self._place_robots_new.add((pid, robot_id))
+        self._places_ok.add(pid)
+        robot["last_place_id"] = pid
+        return pid
 
     def touch_place(self, place_id: int, stamp: float, *, robot_id: str | None = None, visit: bool = False) -> None:
         """The robot is (still) at the place: extend last seen; ``visit=True`` counts a new visit (a revisit)."""
         rev = self._begin()
-        p = self._place(place_id)
         stamp = float(stamp)
-        p.last_seen = max(p.last_seen, stamp)
-        p.first_seen = min(p.first_seen, stamp)
-        if visit:
-            p.visit_count += 1
-        p.rev = rev
+        # one UPDATE (last seen = max, first seen = min, visits + 0/1), by the database; no place row is loaded
+        self._update_place("touch_place", place_id, p_stamp=stamp, p_visits=1 if visit else 0, p_rev=rev)
         if robot_id is not None:
             robot = self._ensure_robot(robot_id, stamp)
             robot["last_place_id"] = place_id
             key = (place_id, robot_id)
             # place_robot rows are never deleted, so a remembered pair needs no statement
             if key not in self._store._place_robots and key not in self._batch.place_robots:
-                self._upsert(S.PlaceRobot, [{"place_id": place_id, "robot_id": robot_id}], ["place_id", "robot_id"],
-                             None)
+                _sql.run(self, "place_robot_insert", {"place_id": place_id, "robot_id": robot_id})
                 self._place_robots_new.add((place_id, robot_id))
+
+    def _update_place(self, key: str, place_id: int, **values: Any) -> None:
+        """Run a place UPDATE of ``storage.statements``; ``NotFoundError`` when no place has that id. A place of
+        this block's session (ORM, operator edits) is refreshed from the database when next read."""
+        if _sql.run(self, key, {"p_id": int(place_id), **values}).rowcount != 1:
+            raise NotFoundError(f"no place {place_id}")
+        self._places_ok.add(int(place_id))
+        self._expire_place(place_id)
+
+    def _expire_place(self, place_id: int) -> None:
+        # only the columns the driver statements change (ORM code never sets them, so no pending change is lost)
+        p = self._s.identity_map.get(self._s.identity_key(S.Place, int(place_id))) if self._s.identity_map else None
+        if p is not None:
+            self._s.expire(p, ["last_seen", "first_seen", "visit_count", "word_frames", "reference_frame_id"])
 
     def set_reference_frame(self, place_id: int, frame_id: int) -> None:
         """The place's reference frame (thesis 4.1.1); it must be a frame of that place. Never pruned."""
         rev = self._begin()
-        p = self._place(place_id)
+        # one UPDATE that also checks the frame is the place's; the reasons are looked up only when it is not
+        if _sql.run(self, "set_reference", {"p_id": int(place_id), "f_id": int(frame_id), "p_rev": rev}
+                    ).rowcount == 1:
+            self._expire_place(place_id)
+            return
+        self._place(place_id)
         f = self._s.get(S.Frame, frame_id)
         if f is None:
             raise NotFoundError(f"no frame {frame_id}")
-        if f.place_id != place_id:
-            raise ValueError(f"frame {frame_id} belongs to place {f.place_id}, not {place_id}")
-        p.reference_frame_id = frame_id
-        p.rev = rev
+        raise ValueError(f"frame {frame_id} belongs to place {f.place_id}, not {place_id}")
 
     def set_label(self, place_id: int, label: str | None) -> None:
         rev = self._begin()
@@ -237,7 +263,7 @@ class Writer:
         self._begin()
         if frame.kind not in S.FRAME_KINDS:
             raise ValueError(f"frame kind must be one of {S.FRAME_KINDS}, got {frame.kind!r}")
-        place = self._place(frame.place_id)
+        place_id = self._check_place(frame.place_id)
         stamp = float(frame.stamp)
         robot = self._ensure_robot(frame.robot_id, stamp)
         grid = frame.category_grid
@@ -260,23 +286,22 @@ class Writer:
             if len(pose) != 4 or not all(math.isfinite(v) for v in pose):
                 raise ValueError(f"frame pose must be 4 finite numbers (x, y, z, yaw), got {frame.pose!r}")
         values = dict(robot_id=frame.robot_id, session_id=frame.session_id, seq=int(frame.seq), stamp=stamp,
-                      place_id=place.id, kind=frame.kind, source=frame.source, grid_rows=rows, grid_cols=cols,
-                      category_grid=grid_bytes, descriptor=frame.descriptor, similarity=frame.similarity,
+                      place_id=place_id, kind=frame.kind, source=frame.source, grid_rows=rows, grid_cols=cols,
+                      category_grid=grid_bytes, descriptor=json.dumps(frame.descriptor),  # as the JSON type does
+                      similarity=None if frame.similarity is None else float(frame.similarity),
                       thumbnail=frame.thumbnail, thumbnail_type=frame.thumbnail_type or
                       (None if frame.thumbnail is None else "image/jpeg"),
                       pose_x=pose[0], pose_y=pose[1], pose_z=pose[2], pose_yaw=pose[3])
-        # Core statements on the block's connection (same transaction), not ORM objects: the frame row is never
+        # driver statements on the block's connection (same transaction), not ORM objects: the frame row is never
         # read back through this session, and the unit of work's flush cost more than the two inserts
-        conn = self._s.connection()
-        ft = S.Frame.__table__
-        fid = int(conn.execute(ft.insert().returning(ft.c.id), values).scalar_one())
+        fid = int(_sql.run(self, "insert_frame", values).scalar_one())
         if frame.vectors:
-            conn.execute(S.FrameVector.__table__.insert(),
-                         [{"frame_id": fid, "channel": n, "data": bytes(d)} for n, d in frame.vectors.items()])
-        robot.update(last_frame_id=fid, last_seq=int(frame.seq), last_place_id=place.id)
+            _sql.run(self, "insert_vector", [{"frame_id": fid, "channel": n, "data": bytes(d)}
+                                             for n, d in frame.vectors.items()])
+        robot.update(last_frame_id=fid, last_seq=int(frame.seq), last_place_id=place_id)
         if frame.session_id is not None:
             robot["last_session_id"] = frame.session_id
-        self._frame_places.add(place.id)
+        self._frame_places.add(place_id)
         return fid
 
     def frame_stored(self, robot_id: str, seq: int, stamp: float, *, other_than_session: int | None = None) -> bool:
@@ -285,12 +310,12 @@ class Writer:
         change counter's row lock, so it is exact across processes: of two daemons writing the same frame, the
         second sees the first's commit. Sessions ended by a clean stop do not count (a replay after a restart)."""
         self._begin()
-        F, Sess = S.Frame, S.Session
-        q = (select(F.id).join(Sess, Sess.id == F.session_id)
-             .where(F.robot_id == robot_id, F.seq == int(seq), F.stamp == float(stamp), Sess.ended.is_(None)))
-        if other_than_session is not None:
-            q = q.where(F.session_id != other_than_session)
-        return self._s.execute(q.limit(1)).first() is not None
+        # one indexed lookup (ix_frame_robot_seq), compiled once (storage.statements)
+        values: dict[str, Any] = {"robot_id": robot_id, "seq": int(seq), "stamp": float(stamp)}
+        if other_than_session is None:
+            return _sql.run(self, "frame_stored", values).first() is not None
+        values["session_id"] = int(other_than_session)
+        return _sql.run(self, "frame_stored_other", values).first() is not None
 
     # -- edges
     def add_edge(self, src: int, dst: int, kind: str, *, score: float | None = None, robot_id: str | None = None,
@@ -302,8 +327,8 @@ class Writer:
             raise ValueError(f"edge kind must be one of {S.EDGE_KINDS}, got {kind!r}")
         if src == dst:
             raise ValueError(f"an edge needs two different places, got {src} -> {dst}")
-        self._place(src)
-        self._place(dst)
+        self._check_place(src)
+        self._check_place(dst)
         stamp = time.time() if stamp is None else float(stamp)
         lo, hi = min(src, dst), max(src, dst)
         existing = self._s.scalars(select(S.Edge).where(S.Edge.lo == lo, S.Edge.hi == hi, S.Edge.kind == kind)
@@ -344,10 +369,8 @@ class Writer:
         each other's state (whole saves, last one wins) but never mix row blocks of two saves."""
         self._begin()
         skeleton, arrays = split_state(state)
-        A = S.ArtMeta
-        conn = self._s.connection()  # Core: no ArtMeta object is ever loaded into the session
-        gen = conn.execute(update(A).where(A.owner == owner).values(generation=A.generation + 1)
-                              .returning(A.generation)).scalar_one_or_none()
+        # driver SQL (storage.statements): no ArtMeta object is ever loaded into the session
+        gen = _sql.run(self, "art_generation", {"a_owner": owner}).scalar_one_or_none()
         cache = self._batch.art.get(owner) or self._store._art_cache.get(owner)
         if cache is None or gen is None or cache.get(_GENERATION) != gen - 1:
             cache = self._stored_art(owner)  # first save here, or another writer saved this owner since
@@ -365,13 +388,14 @@ class Writer:
         for name in set(cache) - set(arrays) - {_SKELETON, _GENERATION}:
             self._s.execute(delete(S.ArtRow).where(S.ArtRow.owner == owner, S.ArtRow.name == name))
         for i in range(0, len(upserts), 500):
-            self._upsert(S.ArtRow, upserts[i : i + 500], ["owner", "name", "row"], ["data"])
+            _sql.run(self, "art_row_upsert", upserts[i : i + 500])
         if gen is None:  # the owner's first save
             gen = 1
             self._upsert(S.ArtMeta, [{"owner": owner, "state": skeleton, "saved_at": time.time(),
                                       "generation": gen}], ["owner"], ["state", "saved_at", "generation"])
         elif cache.get(_SKELETON) != skeleton:  # the skeleton changes when an array changes shape
-            conn.execute(update(A).where(A.owner == owner).values(state=skeleton, saved_at=time.time()))
+            _sql.run(self, "art_skeleton", {"a_owner": owner, "a_state": json.dumps(skeleton),  # as JSON does
+                                            "a_saved_at": time.time()})
         new_cache[_SKELETON] = skeleton
         new_cache[_GENERATION] = gen
         self._art_pending[owner] = new_cache
@@ -400,11 +424,10 @@ class Writer:
             raise ValueError(f"patch signature must be 1-D, got shape {sig.shape}")
         if not isinstance(pixels, (bytes, bytearray, memoryview)):
             raise ValueError("patch pixels must be encoded image bytes (PNG)")
-        self._upsert(S.PatchMemoryRow, [{
+        _sql.run(self, "patch_upsert", {
             "owner": owner, "category": int(category), "signature": sig.tobytes(), "pixels": bytes(pixels),
-            "pixels_type": pixels_type, "source_frame_id": source_frame_id, "source": source,
-            "distance": float(distance), "updated_at": time.time()}], ["owner", "category"],
-            ["signature", "pixels", "pixels_type", "source_frame_id", "source", "distance", "updated_at"])
+            "pixels_type": pixels_type, "source_frame_id": None if source_frame_id is None else int(source_frame_id),
+            "source": source, "distance": float(distance), "updated_at": time.time()})
 
     # -- the map's visual vocabulary (shared by every daemon)
     def add_words(self, descriptors: np.ndarray, *, owner: str | None = None) -> np.ndarray:
@@ -422,21 +445,23 @@ class Writer:
         # RETURNING falls back to on SQLite: ~300 statements per frame while the vocabulary grows) and SQLAlchemy's
         # per-row parameter processing. Under the change counter's lock no other writer adds words, so the rows
         # after the largest id before are these ones.
-        W = S.VisualWord
-        before = self._s.execute(select(func.coalesce(func.max(W.id), -1))).scalar_one()
+        before = _sql.run(self, "word_max_id", {}).scalar_one()
         sql, order = self._words_insert_sql()
         values = {"created_by": owner, "created_at": now}
-        params = ([tuple(r if k == "descriptor" else values[k] for k in order) for r in rows] if order is not None
-                  else [{"descriptor": r, **values} for r in rows])
-        conn = self._s.connection()
+        if order is not None:  # positional: every row the same tuple but for its descriptor
+            at = order.index("descriptor")
+            head, tail = tuple(values[k] for k in order[:at]), tuple(values[k] for k in order[at + 1 :])
+            params = [(*head, r, *tail) for r in rows]
+        else:
+            params = [{"descriptor": r, **values} for r in rows]
+        conn = self._conn()
         conn.exec_driver_sql(sql, params)
-        ids_of: dict[bytes, list[int]] = {}
-        for wid, desc in conn.execute(select(W.id, W.descriptor).where(W.id > before).order_by(W.id)):
-            ids_of.setdefault(bytes(desc), []).append(int(wid))
-        try:  # a descriptor given twice gets its ids in order
-            return np.array([ids_of[r].pop(0) for r in rows], np.int64)
-        except (KeyError, IndexError):
-            raise StorageError("visual words were added by another writer during this one's insert") from None
+        # the executemany inserts in the order given, so the ids after ``before`` in id order are the rows' ids;
+        # checked exactly (the stored descriptors, in that order, are the rows) without a per-row dict
+        back = _sql.run(self, "words_after", {"w_id": int(before)}).fetchall()
+        if len(back) != len(rows) or [bytes(desc) for _, desc in back] != rows:
+            raise StorageError("visual words were added by another writer during this one's insert")
+        return np.fromiter((wid for wid, _ in back), np.int64, len(back))
 
     def _words_insert_sql(self) -> tuple[str, tuple[str, ...] | None]:
         """The visual_word INSERT compiled for the dialect: (SQL, positional parameter order or None: named)."""
