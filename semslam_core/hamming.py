@@ -3,10 +3,10 @@
 The same answer as faiss' binary flat search with k=1 (``faiss.knn_hamming``; the tests use it as the oracle):
 the smallest Hamming distance over all words and, among words at that distance, the lowest row. The words are
 held column-wise (``columns[j]``: the j-th 64-bit lane of every word), so the scan over the words is four
-xor + popcount streams that LLVM vectorises (AVX-512 VPOPCNTQ / AVX2 where the CPU has them): ~2x faster than
-the faiss wheel's flat search at 20k words (~0.55 vs ~1.1 ns per 256-bit pair, measured in one process;
-docs/revisits.md). Compiled once by numba at import (cached beside this module); the kernel releases the GIL,
-so two robots' searches run on two cores.
+xor + popcount streams that LLVM vectorises (AVX-512 VPOPCNTQ / AVX2 where the CPU has them), reduced to their
+minimum as one uint32 key per word (distance, then row): ~2.5x faster than the faiss wheel's flat search at 20k
+words (measured in one process: benchmarks/bench_vocabulary.py, docs/revisits.md). Compiled once by numba at
+import (cached beside this module); the kernel releases the GIL, so two robots' searches run on two cores.
 """
 
 from __future__ import annotations
@@ -33,38 +33,42 @@ def _popcount(typingctx, x):
     return sig, codegen
 
 
-_SIGNATURE = "void(uint64[:, ::1], uint64[::1], uint64[::1], uint64[::1], uint64[::1], int64[::1], int64[::1])"
+_SIGNATURE = "void(uint64[:, ::1], uint64[::1], uint64[::1], uint64[::1], uint64[::1], int64, int64[::1], int64[::1])"
+CHUNK_ROWS = 1 << 23  # a key = distance (9 bits) << 23 | row within a chunk of 2**23 rows: one uint32
 
 
-def _nearest_py(q, c0, c1, c2, c3, out_row, out_dist):  # pragma: no cover (compiled)
-    """Two queries per pass over the words (each word's lanes loaded once for both; ~15 % faster than one);
-    ``q`` has an even number of rows."""
+def _nearest_py(q, c0, c1, c2, c3, chunk, out_row, out_dist):  # pragma: no cover (compiled)
+    """Two queries per pass over the words (each word's lanes loaded once for both). The minimum of
+    ``distance << 23 | row`` is the smallest distance and, among its words, the lowest row: one vectorised min
+    reduction, no distance array and no scan for the row (1.3x faster than both). Rows in chunks of ``chunk``
+    (<= 2**23); ``q`` has an even number of rows."""
     n = c0.shape[0]
-    dist_a = np.empty(n, np.uint32)
-    dist_b = np.empty(n, np.uint32)
+    shift = np.uint32(23)
+    mask = np.uint32(CHUNK_ROWS - 1)
     for a in range(0, q.shape[0], 2):
         a0, a1, a2, a3 = q[a, 0], q[a, 1], q[a, 2], q[a, 3]
         b0, b1, b2, b3 = q[a + 1, 0], q[a + 1, 1], q[a + 1, 2], q[a + 1, 3]
-        best_a = np.uint32(NO_WORD)
-        best_b = np.uint32(NO_WORD)
-        for w in range(n):  # the vectorised stream: distances, and their minimum
-            w0, w1, w2, w3 = c0[w], c1[w], c2[w], c3[w]
-            x = np.uint32(_popcount(a0 ^ w0) + _popcount(a1 ^ w1) + _popcount(a2 ^ w2) + _popcount(a3 ^ w3))
-            y = np.uint32(_popcount(b0 ^ w0) + _popcount(b1 ^ w1) + _popcount(b2 ^ w2) + _popcount(b3 ^ w3))
-            dist_a[w] = x
-            dist_b[w] = y
-            best_a = min(best_a, x)
-            best_b = min(best_b, y)
-        row = 0
-        while row < n and dist_a[row] != best_a:  # the first (lowest) row at the minimum, as faiss returns it
-            row += 1
-        out_row[a] = row if n else -1
-        out_dist[a] = best_a
-        row = 0
-        while row < n and dist_b[row] != best_b:
-            row += 1
-        out_row[a + 1] = row if n else -1
-        out_dist[a + 1] = best_b
+        row_a, dist_a, row_b, dist_b = -1, NO_WORD, -1, NO_WORD
+        base = 0
+        while base < n:
+            m = min(n - base, chunk)
+            d0, d1, d2, d3 = c0[base : base + m], c1[base : base + m], c2[base : base + m], c3[base : base + m]
+            key_a = np.uint32(0xFFFFFFFF)
+            key_b = np.uint32(0xFFFFFFFF)
+            for w in range(m):  # the vectorised stream (on slices from 0: LLVM vectorises this form, not base + w)
+                w0, w1, w2, w3 = d0[w], d1[w], d2[w], d3[w]
+                x = np.uint32(_popcount(a0 ^ w0) + _popcount(a1 ^ w1) + _popcount(a2 ^ w2) + _popcount(a3 ^ w3))
+                y = np.uint32(_popcount(b0 ^ w0) + _popcount(b1 ^ w1) + _popcount(b2 ^ w2) + _popcount(b3 ^ w3))
+                r = np.uint32(w)
+                key_a = min(key_a, (x << shift) | r)
+                key_b = min(key_b, (y << shift) | r)
+            if np.int64(key_a >> shift) < dist_a:  # strictly: an earlier chunk's row wins a tie
+                dist_a, row_a = np.int64(key_a >> shift), base + np.int64(key_a & mask)
+            if np.int64(key_b >> shift) < dist_b:
+                dist_b, row_b = np.int64(key_b >> shift), base + np.int64(key_b & mask)
+            base += m
+        out_row[a], out_dist[a] = row_a, dist_a
+        out_row[a + 1], out_dist[a + 1] = row_b, dist_b
 
 
 try:  # compiled now (~1 s), or loaded from numba's cache beside this module / in the user's cache folder
@@ -83,10 +87,13 @@ def as_lanes(descriptors: np.ndarray) -> np.ndarray:
     return out
 
 
-def nearest(queries: np.ndarray, columns: np.ndarray, start: int, stop: int) -> tuple[np.ndarray, np.ndarray]:
+def nearest(queries: np.ndarray, columns: np.ndarray, start: int, stop: int,
+            chunk_rows: int = CHUNK_ROWS) -> tuple[np.ndarray, np.ndarray]:
     """Nearest word of each query among rows ``start:stop`` of ``columns`` ((4, capacity) uint64, one row per
     lane): (rows relative to ``start``, int64 distances); rows -1 / distance 257 when the range is empty.
-    ``queries``: (n, 32) uint8."""
+    ``queries``: (n, 32) uint8. ``chunk_rows`` (<= 2**23): rows per min-reduction (small in tests)."""
+    if not 0 < chunk_rows <= CHUNK_ROWS:
+        raise ValueError(f"chunk_rows must be in 1..{CHUNK_ROWS}, got {chunk_rows}")
     q = as_lanes(queries)
     nq = len(q)
     if nq % 2:  # the kernel takes queries in pairs: the last one twice
@@ -95,5 +102,5 @@ def nearest(queries: np.ndarray, columns: np.ndarray, start: int, stop: int) -> 
     dist = np.empty(len(q), np.int64)
     if nq:
         c = [columns[j, start:stop] for j in range(LANES)]
-        _nearest_kernel(q, c[0], c[1], c[2], c[3], rows, dist)
+        _nearest_kernel(q, c[0], c[1], c[2], c[3], int(chunk_rows), rows, dist)
     return rows[:nq], dist[:nq]

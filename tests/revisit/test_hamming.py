@@ -25,15 +25,16 @@ def _oracle(q: np.ndarray, words: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 10_000), n_words=st.integers(1, 300), n_queries=st.integers(1, 41),
-       distinct=st.integers(1, 40), flips=st.floats(0.0, 0.5))
-def test_nearest_equals_faiss_flat(seed, n_words, n_queries, distinct, flips):
-    """Words drawn from few distinct codes (many exact ties), queries near them (odd and even counts)."""
+       distinct=st.integers(1, 40), flips=st.floats(0.0, 0.5), chunk=st.sampled_from([1, 7, 64, hamming.CHUNK_ROWS]))
+def test_nearest_equals_faiss_flat(seed, n_words, n_queries, distinct, flips, chunk):
+    """Words drawn from few distinct codes (many exact ties), queries near them (odd and even counts); the rows
+    reduced in chunks (2**23 in use; small ones here: ties across chunks go to the earlier one)."""
     rng = np.random.default_rng(seed)
     codes = rng.integers(0, 256, (distinct, 32), dtype=np.uint8)
     words = codes[rng.integers(0, distinct, n_words)]
     bits = rng.random((n_queries, 256)) < flips
     q = codes[rng.integers(0, distinct, n_queries)] ^ np.packbits(bits, axis=1)
-    rows, dist = hamming.nearest(q, _columns(words, spare=7), 0, n_words)
+    rows, dist = hamming.nearest(q, _columns(words, spare=7), 0, n_words, chunk_rows=chunk)
     o_rows, o_dist = _oracle(q, words)
     np.testing.assert_array_equal(dist, o_dist)
     np.testing.assert_array_equal(rows, o_rows)
@@ -69,3 +70,5 @@ def test_unaligned_and_strided_queries():
     assert rows.tolist() == list(range(10)) and dist.tolist() == [0] * 10
     with pytest.raises(ValueError):
         hamming.nearest(np.zeros((2, 16), np.uint8), _columns(words), 0, 100)
+    with pytest.raises(ValueError, match="chunk_rows"):
+        hamming.nearest(buf, _columns(words), 0, 100, chunk_rows=hamming.CHUNK_ROWS + 1)
