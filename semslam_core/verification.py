@@ -31,7 +31,9 @@ class GeometryConfig:
     ransac_threshold: float = 1.0  # pixels of the original frame for the fundamental matrix / homography
     confidence: float = 0.99
     min_matches: int = 15  # fewer matches: no verdict (RANSAC on 8 points always finds 7 "inliers")
-    max_iters: int = 500  # RANSAC iterations
+    # robust-estimation iterations: USAC_FAST at 200 takes 0.63x the time of 500 on the mapper's candidate pairs
+    # (simulated 640x480 tour: inlier counts within 2 for 93 %), with the same corridor / nordland-600 revisits
+    max_iters: int = 200
     # OpenCV's USAC (SPRT, local optimisation): USAC_ACCURATE (graph-cut LO) was ~6x faster than the classic
     # FM_RANSAC at 500 iterations on ~40 ratio-test matches with slightly larger consensus sets; USAC_FAST (cheaper
     # LO) takes 0.68x USAC_ACCURATE's time on the mapper's candidate pairs with inlier counts within 2 of its for

@@ -152,6 +152,8 @@ class RevisitSettings(_Section):
     semantic_weight: float = Field(0.0, ge=0.0, description="evidence weight of the thesis FIS similarity")
     ransac_threshold: float = Field(1.0, gt=0.0, description="RANSAC reprojection threshold (original pixels)")
     geometric_model: str = Field("fundamental", pattern="^(fundamental|homography)$")
+    ransac_max_iters: int = Field(200, ge=10, le=100_000, description="robust-estimation iterations of a candidate's "
+                                  "geometric check (USAC_FAST; 500 gave the same revisits at 1.6x the time, measured)")
     cache_size: int = Field(512, ge=16, description="keyframes whose keypoints stay in memory (~15 KB each, the "
                             "others are read from the database when they are verified)")
     stationary_similarity: float = Field(0.98, gt=0.0, description="gradient-grid cosine to the robot's previous "

@@ -54,7 +54,7 @@ from semslam_core.visual_vocabulary import VisualVocabulary
 from service.assignment import DuplicateFrameError
 from service.core_profile import ADOPTED_FROM, art_record, check_art_record, core_config, core_profile
 from service.map_follow import MapFollower
-from service.mapper_index import KeyframeCodec, restore_index, revisit_config
+from service.mapper_index import CH_META, CH_ORB, CH_WORDS, KeyframeCodec, restore_index, revisit_config
 from service.mapper_records import Candidate, FrameOutcome, Localization, LookupCandidate, RevisitMatch
 from storage.records import NotFoundError, StoredStateError
 
@@ -203,15 +203,21 @@ class Mapper:
         return {"own": own, "map": dict(f.map_counts) if f else {}, "catch_up": f.stats() if f else None}
 
     def _load_keyframe(self, frame_id: int):
+        """A verification candidate's (features, words, descriptor) from the database (the detector's cache missed
+        it): only its keypoint and word vectors, unless the FIS similarity weighs in (then the whole frame)."""
         try:
-            rec = self.store.get_frame(frame_id, vectors=True, thumbnail=False)
+            if self.rcfg.semantic_weight > 0:
+                v = self.codec.stored(self.store.get_frame(frame_id, vectors=True, thumbnail=False))
+                return v.features, v.words, v.descriptor
+            vec = self.store.frame_channels(frame_id, (CH_META, CH_ORB, CH_WORDS))
+            if CH_META not in vec:  # every keyframe has its meta row: the frame is gone
+                raise NotFoundError(f"no frame {frame_id}")
+            return self.codec.candidate(vec)
         except NotFoundError:  # pruned (e.g. by another daemon's retention): forgotten at the next _apply
             self._gone.add(int(frame_id))
             return None
         except Exception:  # unreadable: no geometric check for it
             return None
-        v = self.codec.stored(rec)
-        return v.features, v.words, v.descriptor
 
     def _robot(self, robot_id: str) -> _Robot:
         r = self._robots.get(robot_id)

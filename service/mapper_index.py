@@ -47,7 +47,8 @@ def revisit_config(settings) -> RevisitConfig:
     base = RevisitConfig()
     return RevisitConfig(
         features=FeatureConfig(target_width=r.orb_width, n_features=r.orb_features),
-        geometry=GeometryConfig(model=r.geometric_model, ransac_threshold=r.ransac_threshold),
+        geometry=GeometryConfig(model=r.geometric_model, ransac_threshold=r.ransac_threshold,
+                                max_iters=r.ransac_max_iters),
         filter=FilterConfig(gamma=r.gamma, max_step=r.max_step, threshold=r.threshold,
                             step_weights=_step_weights(r.max_step, base.filter.step_weights)),
         weights=ChannelWeights(r.words_weight, r.gradient_weight, r.layout_weight, r.hog_weight,
@@ -117,6 +118,12 @@ class KeyframeCodec:
 
     def mine(self, meta: dict) -> bool:
         return meta.get("owner", LEGACY_OWNER) in self.family
+
+    def candidate(self, vec: dict[str, bytes]) -> tuple[Features, np.ndarray, None]:
+        """(keypoints, words, no descriptor) of a verification candidate from its ``orb`` / ``words`` vectors."""
+        orb = vec.get(CH_ORB)
+        return (Features.from_bytes(orb) if orb else Features.empty(),
+                terms_from_bytes(vec[CH_WORDS]) if CH_WORDS in vec else np.zeros(0, np.int64), None)
 
     def stored(self, rec) -> KeyframeVectors:
         """Everything of a stored frame (``FrameRecord`` with vectors): keypoints, words, descriptor."""

@@ -161,6 +161,16 @@ class MapReads:
             return as_frame(f, vec, thumbnail)
         return self._read(q)
 
+    def frame_channels(self, frame_id: int, channels: tuple[str, ...]) -> dict[str, bytes]:
+        """The named retrieval vectors of one frame, ``{channel: bytes}`` (those it has), in one indexed read of
+        the vector rows alone (a revisit candidate's keypoints and words for the geometric check, without the
+        frame row, its descriptor and its other channels). Empty for a frame that is gone."""
+        def q(s: OrmSession) -> dict[str, bytes]:
+            V = S.FrameVector
+            stmt = select(V.channel, V.data).where(V.frame_id == int(frame_id), V.channel.in_(list(channels)))
+            return {ch: bytes(data) for ch, data in s.execute(stmt)}
+        return self._read(q)
+
     def frames_of_place(self, place_id: int, *, limit: int | None = None, newest_first: bool = True,
                         vectors: bool = False, thumbnail: bool = False, offset: int = 0) -> list[FrameRecord]:
         def q(s: OrmSession) -> list[FrameRecord]:

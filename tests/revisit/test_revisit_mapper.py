@@ -233,3 +233,31 @@ def test_lookup_skips_the_semantic_description_it_does_not_weigh(monkeypatch):
     mapper.process_frame("r1", img, seq=N, stamp=float(N))  # mapping still describes the frame
     assert calls == [1]
     mapper.close()
+
+
+def test_verification_candidates_missing_from_the_cache_are_read_from_the_database(tmp_path):
+    # a cache of 16 keyframes: the second traversal's candidates (24+ frames back) come from the database, through
+    # the lean read of their keypoint / word vectors; the revisits are the same as with everything cached
+    frames, truth = two_traversals(N)
+    outs = {}
+    for cache in (16, 512):
+        store = open_map_store(f"sqlite:///{tmp_path / f'map{cache}.db'}")
+        settings = _settings()
+        settings.revisit.cache_size = cache
+        mapper = Mapper(store, settings)
+        outs[cache] = [(o.revisit.frame_id if o.revisit else None, o.place_id) for o in _run(mapper, frames)]
+        if cache == 16:
+            stored = [fid for fid in mapper._place_of if fid not in mapper.detector._cache]
+            assert stored, "every keyframe is still cached: the test does not reach the database"
+            fid = stored[0]
+            feats, words, desc = mapper._load_keyframe(fid)
+            full = mapper.codec.stored(store.get_frame(fid, vectors=True, thumbnail=False))
+            np.testing.assert_array_equal(feats.points, full.features.points)
+            np.testing.assert_array_equal(feats.descriptors, full.features.descriptors)
+            np.testing.assert_array_equal(words, full.words)
+            assert desc is None  # the FIS similarity does not weigh in: the descriptor is not read
+            assert mapper._load_keyframe(10**9) is None and 10**9 in mapper._gone  # gone: forgotten next frame
+        mapper.close()
+        store.close()
+    assert outs[16] == outs[512]
+    assert sum(r is not None for r, _ in outs[16]) >= N // 2
