@@ -230,12 +230,13 @@ class DenseChannel:
         x = self._x[rows]
         qs = np.asarray(qs, np.float32).reshape(-1, self.dim)
         mu = self.mean
-        # einsum, not a BLAS matrix product: small products through OpenBLAS' thread pool were 20-50x slower on
-        # the loaded shared machine (52 vs 2 ms for 222 rows x 11 frames x 1620)
+        # BLAS matrix products, 0.25 vs 0.93 ms for einsum at 260 rows x 12 vectors x 1620 on one thread; they need
+        # BLAS' own thread pool at one thread (its pool made such products 20-50x slower on the loaded 2-core
+        # machine): the CLI and daemon set it (service.cli.limit_native_threads)
         if mu is None:
-            s = np.einsum("rd,qd->qr", x, qs)
+            s = (x @ qs.T).T
         else:
-            xq = np.einsum("rd,qd->rq", x, np.concatenate([qs, mu[None, :]]))  # (rows, len(qs) + 1)
+            xq = x @ np.concatenate([qs, mu[None, :]]).T  # (rows, len(qs) + 1)
             mm = float(mu @ mu)
             num = xq[:, :-1].T - (qs @ mu)[:, None] - xq[:, -1][None, :] + mm
             xn = np.sqrt(np.maximum(1.0 - 2.0 * xq[:, -1] + mm, 1e-12))

@@ -53,6 +53,16 @@ def test_centred_dense_channel_equals_numpy_and_survives_bulk_restore():
     assert got[150] == -np.inf
     np.testing.assert_allclose(np.delete(got, 150), ref, atol=1e-4)
     assert int(np.argmax(got)) == 7
+    # several queries against some rows at once (the sequence evidence): the same scores, invalid rows NaN
+    qs = np.stack([q, x[20], x[200]])
+    rows = np.array([0, 7, 150, 151, 299])
+    many = a.scores_many(qs, rows)
+    assert np.isnan(many[:, 2]).all()
+    for i, qi in enumerate(qs):
+        np.testing.assert_allclose(np.delete(many[i], 2), np.delete(a.row_scores(qi, rows), 2), atol=1e-5)
+    plain = DenseChannel(40)
+    plain.bulk_add(list(x))
+    np.testing.assert_allclose(plain.scores_many(qs, rows), np.stack([x[rows] @ qi for qi in qs]), atol=1e-5)
 
 
 def test_shared_term_statistics_keep_chance_word_matches_from_outvoting_the_dense_channels():
