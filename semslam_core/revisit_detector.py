@@ -60,6 +60,9 @@ class RevisitConfig:
     recent_moving: bool = True
     retrieve_k: int = 20  # candidates per channel
     verify_top: int = 8  # candidates that get the geometric check
+    # while the robot tracks a revisit (its best hypothesis reached the threshold at the previous frame), only
+    # this many of the best candidates get the geometric check (None: verify_top)
+    verify_top_tracking: int | None = None
     semantic_weight: float = 0.0  # evidence from the FIS similarity: w * max(s - 5, 0) / 3.31
     cache_size: int = 512  # keyframes whose keypoints / descriptors stay in memory (~15 KB each; misses: loader)
     exact_limit: int = 8192  # dense channel: exact up to this many rows, then HNSW
@@ -266,7 +269,9 @@ class RevisitDetector:
         if sc.length > 1 and seq_vec is not None:  # the sequence channel's own candidates, whatever its weight
             top, m, sd = self.index.dense_top(c.sequence_channel, seq_vec, allowed, c.retrieve_k)
             extra_rows, stats = np.concatenate([extra_rows, top]), (m, sd)
-        r = self.retrieve(vectors, allowed, extra_rows)
+        tracking = len(filt.prev.score) > 0 and float(filt.prev.score.max()) >= c.filter.threshold
+        r = self.retrieve(vectors, allowed, extra_rows,
+                          c.verify_top_tracking if tracking and c.verify_top_tracking is not None else None)
         r.still, r.seq_stats = still, stats
         return r
 

@@ -131,6 +131,9 @@ class RevisitSettings(_Section):
     max_step: int = Field(2, ge=0, le=8, description="temporal filter: keyframes a hypothesis may advance per frame")
     retrieve_k: int = Field(20, ge=1, le=1000, description="retrieval candidates per channel")
     verify_top: int = Field(8, ge=0, le=100, description="candidates that get the geometric check")
+    verify_top_tracking: int = Field(3, ge=0, le=100, description="candidates that get the geometric check while "
+                                     "the robot tracks a revisit (its best hypothesis reached the threshold at the "
+                                     "previous frame; 3, 4 and 5 gave the same revisits as 8, measured)")
     orb_features: int = Field(300, ge=0, le=5000, description="ORB keypoints per frame (0: no local features)")
     orb_width: int = Field(320, ge=32, le=4096, description="frames are resized to this width before ORB")
     new_word_distance: int = Field(40, ge=1, le=256, description="Hamming bits beyond which a new visual word starts")

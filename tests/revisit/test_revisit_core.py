@@ -255,6 +255,30 @@ def test_detector_finds_the_second_traversal():
     assert ranked.candidates[0].key in truth[30] and len(det.vocabulary) == n_words and len(det) == 48
 
 
+def test_a_tracked_revisit_verifies_fewer_candidates():
+    from semslam_core.revisit_detector import RevisitConfig
+
+    frames, truth = two_traversals(24)
+    det = RevisitDetector(RevisitConfig(verify_top=8, verify_top_tracking=2))
+    verified, hits, claims, tracking_frames = [], 0, 0, 0
+    for i, f in enumerate(frames):
+        v = det.describe(f)
+        filt = det._filters.get("r")
+        tracking = filt is not None and len(filt.prev.score) and filt.prev.score.max() >= det.config.filter.threshold
+        r = det.begin_detect("r", i, v)
+        verified.append(len(r.keys))
+        assert len(r.keys) <= (2 if tracking else 8)
+        tracking_frames += bool(tracking)
+        det.verify(v, r)
+        d = det.finish_detect("r", i, v, r)
+        if d.revisit is not None:
+            claims += 1
+            hits += d.revisit.key in truth[i]
+        det.add("r", i, i, v)
+    assert tracking_frames >= 10 and max(verified) > 2  # both regimes were exercised
+    assert claims >= 18 and hits == claims
+
+
 def test_standing_still_adds_no_evidence():
     frames, _ = two_traversals(24)
     det = RevisitDetector()
