@@ -18,13 +18,16 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
-from sqlalchemy import Float, Integer, String, bindparam, case, func, select, update
+from sqlalchemy import Float, Integer, LargeBinary, String, Text, bindparam, case, cast, func, select, update
 from sqlalchemy.engine import CursorResult
 
 from . import schema as S  # noqa: N812
 
 if TYPE_CHECKING:
     from .writer import Writer
+
+#: PostgreSQL NOTIFY channel of committed write transactions (payload: the rev); storage.follow listens
+NOTIFY_CHANNEL = "semslam_map"
 
 
 class Compiled:
@@ -65,9 +68,12 @@ def _insert(dialect: str):
     return insert
 
 
-def _change_counter(_d):
+def _change_counter(dialect):
     t = S.ChangeCounter.__table__
-    return update(t).where(t.c.id == 1).values(value=t.c.value + 1).returning(t.c.value)
+    stmt = update(t).where(t.c.id == 1).values(value=t.c.value + 1)
+    if dialect == "postgresql":  # NOTIFY with the new rev (delivered at commit) in the same round trip
+        return stmt.returning(t.c.value, func.pg_notify(NOTIFY_CHANNEL, cast(t.c.value, Text)))
+    return stmt.returning(t.c.value)
 
 
 def _frame_stored(other_session: bool):
@@ -83,18 +89,14 @@ def _frame_stored(other_session: bool):
 
 
 def _touch_place(_d):
+    """A place's last seen = max, first seen = min (NULL stamps: unchanged), visits and described frames added."""
     P = S.Place.__table__
-    stamp = bindparam("p_stamp", type_=Float)
+    lo, hi = bindparam("p_first", type_=Float), bindparam("p_last", type_=Float)
     return (update(P).where(P.c.id == bindparam("p_id"))
-            .values(last_seen=case((P.c.last_seen < stamp, stamp), else_=P.c.last_seen),
-                    first_seen=case((P.c.first_seen > stamp, stamp), else_=P.c.first_seen),
-                    visit_count=P.c.visit_count + bindparam("p_visits", type_=Integer), rev=bindparam("p_rev")))
-
-
-def _place_word_frame(_d):
-    P = S.Place.__table__
-    return (update(P).where(P.c.id == bindparam("p_id"))
-            .values(word_frames=P.c.word_frames + 1, rev=bindparam("p_rev")))
+            .values(last_seen=case((P.c.last_seen < hi, hi), else_=P.c.last_seen),
+                    first_seen=case((P.c.first_seen > lo, lo), else_=P.c.first_seen),
+                    visit_count=P.c.visit_count + bindparam("p_visits", type_=Integer),
+                    word_frames=P.c.word_frames + bindparam("p_word_frames", type_=Integer), rev=bindparam("p_rev")))
 
 
 def _place_exists(_d):
@@ -147,20 +149,53 @@ def _art_generation(_d):
             .values(generation=A.c.generation + 1).returning(A.c.generation))
 
 
+def _art_generation_state(_d):
+    A = S.ArtMeta.__table__
+    return (update(A).where(A.c.owner == bindparam("a_owner"))
+            .values(generation=A.c.generation + 1, state=bindparam("a_state", type_=A.c.state.type),
+                    saved_at=bindparam("a_saved_at", type_=Float)).returning(A.c.generation))
+
+
 def _art_skeleton(_d):
     A = S.ArtMeta.__table__
     return (update(A).where(A.c.owner == bindparam("a_owner"))
             .values(state=bindparam("a_state", type_=A.c.state.type), saved_at=bindparam("a_saved_at", type_=Float)))
 
 
-def _word_max_id(_d):
+def _words_last(_d):
     W = S.VisualWord.__table__
-    return select(func.coalesce(func.max(W.c.id), -1))
+    return select(W.c.id, W.c.descriptor).order_by(W.c.id.desc()).limit(bindparam("w_n", type_=Integer))
 
 
-def _words_after(_d):
+# PostgreSQL: many rows as one statement over arrays (unnest) instead of an executemany, which psycopg runs as one
+# INSERT per row (pipelined): ~4 ms for a frame's ~200 new words, ~1.5 ms for its ~45 place words (load ~3)
+def _words_unnest(_d):
+    from sqlalchemy.dialects.postgresql import ARRAY
+
     W = S.VisualWord.__table__
-    return select(W.c.id, W.c.descriptor).where(W.c.id > bindparam("w_id", type_=S._Id)).order_by(W.c.id)
+    u = (func.unnest(bindparam("w_descs", type_=ARRAY(LargeBinary)))
+         .table_valued("d", with_ordinality="n").render_derived())
+    rows = select(u.c.d, bindparam("w_by", type_=String), bindparam("w_at", type_=Float)).order_by(u.c.n)
+    return W.insert().from_select(["descriptor", "created_by", "created_at"], rows)  # ids in array order
+
+
+def _place_words_unnest(dialect):
+    from sqlalchemy.dialects.postgresql import ARRAY
+
+    t = S.PlaceWord.__table__
+    rows = select(bindparam("pw_place", type_=S._Id), func.unnest(bindparam("pw_words", type_=ARRAY(String))),
+                  func.unnest(bindparam("pw_totals", type_=ARRAY(Float))))
+    ins = _insert(dialect)(t).from_select(["place_id", "word", "total"], rows)
+    return ins.on_conflict_do_update(index_elements=["place_id", "word"],
+                                     set_={"total": t.c.total + ins.excluded.total})
+
+
+def _vectors_unnest(_d):
+    from sqlalchemy.dialects.postgresql import ARRAY
+
+    rows = select(bindparam("v_frame", type_=S._Id), func.unnest(bindparam("v_channels", type_=ARRAY(String))),
+                  func.unnest(bindparam("v_data", type_=ARRAY(LargeBinary))))
+    return S.FrameVector.__table__.insert().from_select(["frame_id", "channel", "data"], rows)
 
 
 def _upsert(model, keys: tuple[str, ...], update_cols: tuple[str, ...]):
@@ -182,7 +217,6 @@ BUILDERS: dict[str, Callable[[str], Any]] = {
     "frame_stored": _frame_stored(False),
     "frame_stored_other": _frame_stored(True),
     "touch_place": _touch_place,
-    "place_word_frame": _place_word_frame,
     "place_exists": _place_exists,
     "add_place": _add_place,
     "set_reference": _set_reference,
@@ -191,8 +225,11 @@ BUILDERS: dict[str, Callable[[str], Any]] = {
     "robot_update": _robot_update,
     "art_generation": _art_generation,
     "art_skeleton": _art_skeleton,
-    "word_max_id": _word_max_id,
-    "words_after": _words_after,
+    "art_generation_state": _art_generation_state,
+    "words_unnest": _words_unnest,
+    "place_words_unnest": _place_words_unnest,
+    "vectors_unnest": _vectors_unnest,
+    "words_last": _words_last,
     "art_row_upsert": _upsert(S.ArtRow, ("owner", "name", "row"), ("data",)),
     "patch_upsert": _upsert(S.PatchMemoryRow, ("owner", "category"), PATCH_COLUMNS[2:]),
     "place_robot_insert": _upsert(S.PlaceRobot, ("place_id", "robot_id"), ()),

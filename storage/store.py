@@ -126,6 +126,7 @@ class MapStore(MapReads):
         self._writer_thread: int | None = None
         self._stmt_cache: dict[tuple, Any] = {}
         self._place_robots: set[tuple[int, str]] = set()  # (place, robot) pairs known to be stored
+        self._places_known: set[int] = set()  # places known to be stored (never deleted)
         self._robots: set[str] = set()  # robot rows known to be stored
         self._graph = None
         self._graph_lock = threading.Lock()
@@ -254,6 +255,9 @@ class MapStore(MapReads):
         if len(self._place_robots) > 200_000:
             self._place_robots.clear()
         self._place_robots |= batch.place_robots
+        if len(self._places_known) > 200_000:
+            self._places_known.clear()
+        self._places_known |= batch.places
         self._robots |= batch.robots
         return batch.rev
 

@@ -22,6 +22,7 @@ from sqlalchemy import Float, and_, case, cast, delete, func, literal, or_, sele
 from sqlalchemy.orm import Session as OrmSession
 
 from . import schema as S  # noqa: N812
+from . import statements as _sql
 from .records import PlaceWordsRecord
 
 if TYPE_CHECKING:
@@ -70,10 +71,13 @@ def add_scores(w: Writer, place_id: int, scores: Mapping[str, float]) -> None:
             raise ValueError(f"place word {word!r}: score {value!r} is not in [0, 1]")
         if v > 0.0:
             rows.append({"place_id": int(place_id), "word": _check_word(word), "total": v})
-    rev = w._begin()
+    w._begin()
     # word_frames + 1 evaluated by the database (concurrent writers both count); NotFoundError for no such place
-    w._update_place("place_word_frame", place_id, p_rev=rev)
-    if rows:
+    w._change_place(place_id, word_frames=1)
+    if rows and w._store.dialect == "postgresql":  # one statement over arrays (storage.statements)
+        _sql.run(w, "place_words_unnest", {"pw_place": int(place_id), "pw_words": [r["word"] for r in rows],
+                                           "pw_totals": [r["total"] for r in rows]})
+    elif rows:
         sql, order = _increment_sql(w)
         params = [tuple(r[k] for k in order) for r in rows] if order is not None else rows
         w._conn().exec_driver_sql(sql, params)

@@ -29,8 +29,7 @@ if TYPE_CHECKING:
 
 WORD_BYTES = 32  # an ORB descriptor: 256 bits
 _SKELETON = "\0skeleton"  # key of the saved JSON skeleton in the per-owner ART cache (no array has this name)
-#: PostgreSQL NOTIFY channel of committed write transactions (payload: the rev); storage.follow listens
-NOTIFY_CHANNEL = "semslam_map"
+NOTIFY_CHANNEL = _sql.NOTIFY_CHANNEL  # PostgreSQL: committed write transactions (payload: the rev)
 _GENERATION = "\0generation"  # key of the owner's generation that cache is the state of
 _ROBOT_POINTERS = ("last_place_id", "last_frame_id", "last_seq", "last_session_id")
 
@@ -45,6 +44,7 @@ class _Batch:
         self.started = time.monotonic()
         self.art: dict[str, dict[str, Any]] = {}
         self.place_robots: set[tuple[int, str]] = set()
+        self.places: set[int] = set()  # places its blocks found or made
         self.robots: set[str] = set()
         self.writers: list[Writer] = []
 
@@ -53,6 +53,7 @@ class _Batch:
         self.rev = w.rev if w.rev is not None else self.rev
         self.art.update(w._art_pending)
         self.place_robots |= w._place_robots_new
+        self.places |= w._places_ok
         self.robots |= w._robots_new
         self.writers.append(w)
 
@@ -79,6 +80,8 @@ class Writer:
         self._committed = False
         self._connection = None  # the block's Connection (Session.connection() costs more than a statement)
         self._places_ok: set[int] = set()  # places this block found or made (places are never deleted)
+        self._place_changes: dict[int, list] = {}  # place -> [first seen, last seen, visits, word frames] to add
+        self._patches: list[dict[str, Any]] = []  # patch-memory upserts, one executemany at the end of the block
 
     @property
     def committed(self) -> bool:
@@ -95,16 +98,16 @@ class Writer:
         if self.rev is None:
             # driver SQL on the block's connection (storage.statements): the ORM's per-statement work
             # (synchronising loaded objects, building the statement) cost more than the statement
-            self.rev = int(_sql.run(self, "change_counter+1", {}).scalar_one())
-            self._notify_rev()
+            # on PostgreSQL the same statement also sends NOTIFY semslam_map '<rev>' (delivered at commit), which
+            # wakes the daemons following this map (LISTEN)
+            self.rev = int(_sql.run(self, "change_counter+1", {}).first()[0])
         return self.rev
 
-    def _notify_rev(self) -> None:
-        """PostgreSQL: wake the daemons following this map (LISTEN ``semslam_map``) when the transaction commits."""
-        if self._store.dialect == "postgresql":
-            self._s.execute(select(func.pg_notify(NOTIFY_CHANNEL, str(self.rev))))
-
     def _finish(self) -> None:
+        self._flush_places()
+        if self._patches:
+            _sql.run(self, "patch_upsert", self._patches)
+            self._patches = []
         self._write_robot_updates()
         keep = self._store.keep_last_frames
         if keep is not None and self._frame_places:
@@ -145,13 +148,14 @@ class Writer:
         """``place_id`` as an int; ``NotFoundError`` when no place has it (places are never deleted, so one this
         block added or updated needs no statement)."""
         pid = int(place_id)
-        if pid not in self._places_ok:
+        if pid not in self._places_ok and pid not in self._store._places_known and pid not in self._batch.places:
             if _sql.run(self, "place_exists", {"p_id": pid}).first() is None:
                 raise NotFoundError(f"no place {place_id}")
             self._places_ok.add(pid)
         return pid
 
     def _place(self, place_id: int) -> S.Place:
+        self._flush_places()  # the loaded row has this block's changes
         p = self._s.get(S.Place, place_id)
         if p is None:
             raise NotFoundError(f"no place {place_id}")
@@ -191,10 +195,10 @@ class Writer:
 
     def touch_place(self, place_id: int, stamp: float, *, robot_id: str | None = None, visit: bool = False) -> None:
         """The robot is (still) at the place: extend last seen; ``visit=True`` counts a new visit (a revisit)."""
-        rev = self._begin()
+        self._begin()
         stamp = float(stamp)
-        # one UPDATE (last seen = max, first seen = min, visits + 0/1), by the database; no place row is loaded
-        self._update_place("touch_place", place_id, p_stamp=stamp, p_visits=1 if visit else 0, p_rev=rev)
+        # last seen = max, first seen = min, visits + 0/1 by the database; no place row is loaded
+        self._change_place(place_id, stamp=stamp, visits=1 if visit else 0)
         if robot_id is not None:
             robot = self._ensure_robot(robot_id, stamp)
             robot["last_place_id"] = place_id
@@ -204,13 +208,41 @@ class Writer:
                 _sql.run(self, "place_robot_insert", {"place_id": place_id, "robot_id": robot_id})
                 self._place_robots_new.add((place_id, robot_id))
 
-    def _update_place(self, key: str, place_id: int, **values: Any) -> None:
-        """Run a place UPDATE of ``storage.statements``; ``NotFoundError`` when no place has that id. A place of
-        this block's session (ORM, operator edits) is refreshed from the database when next read."""
-        if _sql.run(self, key, {"p_id": int(place_id), **values}).rowcount != 1:
-            raise NotFoundError(f"no place {place_id}")
-        self._places_ok.add(int(place_id))
-        self._expire_place(place_id)
+    def _change_place(self, place_id: int, *, stamp: float | None = None, visits: int = 0,
+                      word_frames: int = 0) -> None:
+        """Extend a place's first / last seen to ``stamp``, add visits and described frames. A place known to exist
+        (places are never deleted: this store committed it, or this transaction found or made it) gets one UPDATE
+        for all of the block's changes at its end (``_flush_places``); any other at once, so an unknown id raises
+        ``NotFoundError`` here."""
+        pid = int(place_id)
+        change = [stamp, stamp, int(visits), int(word_frames)]
+        if pid not in self._places_ok and pid not in self._store._places_known and pid not in self._batch.places:
+            self._update_place(pid, change)
+            return
+        c = self._place_changes.get(pid)
+        if c is None:
+            self._place_changes[pid] = change
+            return
+        if stamp is not None:
+            c[0] = stamp if c[0] is None else min(c[0], stamp)
+            c[1] = stamp if c[1] is None else max(c[1], stamp)
+        c[2] += change[2]
+        c[3] += change[3]
+
+    def _update_place(self, pid: int, change: list) -> None:
+        """One place UPDATE (``storage.statements`` touch_place); ``NotFoundError`` when no place has that id. A
+        place of this block's session (ORM, operator edits) is refreshed from the database when next read."""
+        first, last, visits, word_frames = change
+        if _sql.run(self, "touch_place", {"p_id": pid, "p_first": first, "p_last": last, "p_visits": visits,
+                                          "p_word_frames": word_frames, "p_rev": self._begin()}).rowcount != 1:
+            raise NotFoundError(f"no place {pid}")
+        self._places_ok.add(pid)
+        self._expire_place(pid)
+
+    def _flush_places(self) -> None:
+        changes, self._place_changes = self._place_changes, {}
+        for pid, change in changes.items():
+            self._update_place(pid, change)
 
     def _expire_place(self, place_id: int) -> None:
         # only the columns the driver statements change (ORM code never sets them, so no pending change is lost)
@@ -295,7 +327,10 @@ class Writer:
         # driver statements on the block's connection (same transaction), not ORM objects: the frame row is never
         # read back through this session, and the unit of work's flush cost more than the two inserts
         fid = int(_sql.run(self, "insert_frame", values).scalar_one())
-        if frame.vectors:
+        if frame.vectors and self._store.dialect == "postgresql":
+            _sql.run(self, "vectors_unnest", {"v_frame": fid, "v_channels": list(frame.vectors),
+                                              "v_data": [bytes(d) for d in frame.vectors.values()]})
+        elif frame.vectors:
             _sql.run(self, "insert_vector", [{"frame_id": fid, "channel": n, "data": bytes(d)}
                                              for n, d in frame.vectors.items()])
         robot.update(last_frame_id=fid, last_seq=int(frame.seq), last_place_id=place_id)
@@ -370,8 +405,15 @@ class Writer:
         self._begin()
         skeleton, arrays = split_state(state)
         # driver SQL (storage.statements): no ArtMeta object is ever loaded into the session
-        gen = _sql.run(self, "art_generation", {"a_owner": owner}).scalar_one_or_none()
         cache = self._batch.art.get(owner) or self._store._art_cache.get(owner)
+        # a skeleton that differs from the cached save's goes with the generation bump (one statement); it is
+        # this save's skeleton whether or not the cache turns out current
+        with_skeleton = cache is not None and cache.get(_SKELETON) != skeleton
+        if with_skeleton:
+            gen = _sql.run(self, "art_generation_state", {"a_owner": owner, "a_state": json.dumps(skeleton),
+                                                          "a_saved_at": time.time()}).scalar_one_or_none()
+        else:
+            gen = _sql.run(self, "art_generation", {"a_owner": owner}).scalar_one_or_none()
         if cache is None or gen is None or cache.get(_GENERATION) != gen - 1:
             cache = self._stored_art(owner)  # first save here, or another writer saved this owner since
         new_cache: dict[str, Any] = {}
@@ -393,7 +435,7 @@ class Writer:
             gen = 1
             self._upsert(S.ArtMeta, [{"owner": owner, "state": skeleton, "saved_at": time.time(),
                                       "generation": gen}], ["owner"], ["state", "saved_at", "generation"])
-        elif cache.get(_SKELETON) != skeleton:  # the skeleton changes when an array changes shape
+        elif not with_skeleton and cache.get(_SKELETON) != skeleton:  # it changes when an array changes shape
             _sql.run(self, "art_skeleton", {"a_owner": owner, "a_state": json.dumps(skeleton),  # as JSON does
                                             "a_saved_at": time.time()})
         new_cache[_SKELETON] = skeleton
@@ -424,7 +466,7 @@ class Writer:
             raise ValueError(f"patch signature must be 1-D, got shape {sig.shape}")
         if not isinstance(pixels, (bytes, bytearray, memoryview)):
             raise ValueError("patch pixels must be encoded image bytes (PNG)")
-        _sql.run(self, "patch_upsert", {
+        self._patches.append({  # written at the end of the block, with the block's other patches
             "owner": owner, "category": int(category), "signature": sig.tobytes(), "pixels": bytes(pixels),
             "pixels_type": pixels_type, "source_frame_id": None if source_frame_id is None else int(source_frame_id),
             "source": source, "distance": float(distance), "updated_at": time.time()})
@@ -445,20 +487,22 @@ class Writer:
         # RETURNING falls back to on SQLite: ~300 statements per frame while the vocabulary grows) and SQLAlchemy's
         # per-row parameter processing. Under the change counter's lock no other writer adds words, so the rows
         # after the largest id before are these ones.
-        before = _sql.run(self, "word_max_id", {}).scalar_one()
-        sql, order = self._words_insert_sql()
-        values = {"created_by": owner, "created_at": now}
-        if order is not None:  # positional: every row the same tuple but for its descriptor
-            at = order.index("descriptor")
-            head, tail = tuple(values[k] for k in order[:at]), tuple(values[k] for k in order[at + 1 :])
-            params = [(*head, r, *tail) for r in rows]
+        if self._store.dialect == "postgresql":  # one statement over an array (storage.statements), ids in its order
+            _sql.run(self, "words_unnest", {"w_descs": rows, "w_by": owner, "w_at": now})
         else:
-            params = [{"descriptor": r, **values} for r in rows]
-        conn = self._conn()
-        conn.exec_driver_sql(sql, params)
-        # the executemany inserts in the order given, so the ids after ``before`` in id order are the rows' ids;
-        # checked exactly (the stored descriptors, in that order, are the rows) without a per-row dict
-        back = _sql.run(self, "words_after", {"w_id": int(before)}).fetchall()
+            sql, order = self._words_insert_sql()
+            values = {"created_by": owner, "created_at": now}
+            if order is not None:  # positional: every row the same tuple but for its descriptor
+                at = order.index("descriptor")
+                head, tail = tuple(values[k] for k in order[:at]), tuple(values[k] for k in order[at + 1 :])
+                params = [(*head, r, *tail) for r in rows]
+            else:
+                params = [{"descriptor": r, **values} for r in rows]
+            self._conn().exec_driver_sql(sql, params)
+        # the insert takes ids in the order given and no other writer adds words under the change counter's
+        # lock, so the last len(rows) ids are the rows' ids, in order; checked exactly (the stored descriptors, in
+        # that order, are the rows) without a per-row dict
+        back = _sql.run(self, "words_last", {"w_n": len(rows)}).fetchall()[::-1]
         if len(back) != len(rows) or [bytes(desc) for _, desc in back] != rows:
             raise StorageError("visual words were added by another writer during this one's insert")
         return np.fromiter((wid for wid, _ in back), np.int64, len(back))
@@ -476,6 +520,7 @@ class Writer:
     # -- retention
     def _prune(self, place_ids: Iterable[int] | None, keep_last: int) -> list[int]:
         """Delete frames beyond each place's reference frame + last ``keep_last`` others (None: all places)."""
+        self._flush_places()
         self._s.flush()
         doomed: list[int] = []
         if place_ids is None:  # the whole map: one window query
