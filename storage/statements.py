@@ -162,6 +162,11 @@ def _art_skeleton(_d):
             .values(state=bindparam("a_state", type_=A.c.state.type), saved_at=bindparam("a_saved_at", type_=Float)))
 
 
+def _insert_words(_d):
+    return S.VisualWord.__table__.insert().values(
+        {c: bindparam(c) for c in ("descriptor", "created_by", "created_at")})
+
+
 def _words_last(_d):
     W = S.VisualWord.__table__
     return select(W.c.id, W.c.descriptor).order_by(W.c.id.desc()).limit(bindparam("w_n", type_=Integer))
@@ -198,7 +203,8 @@ def _vectors_unnest(_d):
     return S.FrameVector.__table__.insert().from_select(["frame_id", "channel", "data"], rows)
 
 
-def _upsert(model, keys: tuple[str, ...], update_cols: tuple[str, ...]):
+def upsert(model, keys: tuple[str, ...], update_cols: tuple[str, ...]):
+    """Builder of INSERT ... ON CONFLICT (keys) DO UPDATE ``update_cols`` (none: DO NOTHING) for a dialect."""
     def build(dialect):
         insert = _insert(dialect)
         stmt = insert(model)
@@ -229,8 +235,9 @@ BUILDERS: dict[str, Callable[[str], Any]] = {
     "words_unnest": _words_unnest,
     "place_words_unnest": _place_words_unnest,
     "vectors_unnest": _vectors_unnest,
+    "insert_words": _insert_words,
     "words_last": _words_last,
-    "art_row_upsert": _upsert(S.ArtRow, ("owner", "name", "row"), ("data",)),
-    "patch_upsert": _upsert(S.PatchMemoryRow, ("owner", "category"), PATCH_COLUMNS[2:]),
-    "place_robot_insert": _upsert(S.PlaceRobot, ("place_id", "robot_id"), ()),
+    "art_row_upsert": upsert(S.ArtRow, ("owner", "name", "row"), ("data",)),
+    "patch_upsert": upsert(S.PatchMemoryRow, ("owner", "category"), PATCH_COLUMNS[2:]),
+    "place_robot_insert": upsert(S.PlaceRobot, ("place_id", "robot_id"), ()),
 }

@@ -33,6 +33,7 @@ from sqlalchemy.engine import make_url
 from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import sessionmaker
 
+from . import statements as _sql
 from .engines import DEFAULT_BUSY_TIMEOUT_S, is_memory_sqlite, open_engines
 from .migrate import SOFTWARE, bring_to_head, check_complete, head, map_revision, outdated_message
 from .owners import OwnerLocks
@@ -298,20 +299,11 @@ class MapStore(MapReads):
             self._commit_listeners.remove(fn)
 
     def _upsert_stmt(self, model, keys: tuple[str, ...], update_cols: tuple[str, ...]):
+        """INSERT ... ON CONFLICT (keys) DO UPDATE / NOTHING for this dialect (``statements.upsert``), cached."""
         key = (model, keys, update_cols)
         stmt = self._stmt_cache.get(key)
         if stmt is None:
-            if self.dialect == "postgresql":
-                from sqlalchemy.dialects.postgresql import insert
-            else:
-                from sqlalchemy.dialects.sqlite import insert
-            stmt = insert(model)
-            if update_cols:
-                stmt = stmt.on_conflict_do_update(index_elements=list(keys),
-                                                  set_={c: getattr(stmt.excluded, c) for c in update_cols})
-            else:
-                stmt = stmt.on_conflict_do_nothing(index_elements=list(keys))
-            self._stmt_cache[key] = stmt
+            stmt = self._stmt_cache[key] = _sql.upsert(model, keys, update_cols)(self.dialect)
         return stmt
 
     # per-daemon state owners (storage.owners)

@@ -490,15 +490,7 @@ class Writer:
         if self._store.dialect == "postgresql":  # one statement over an array (storage.statements), ids in its order
             _sql.run(self, "words_unnest", {"w_descs": rows, "w_by": owner, "w_at": now})
         else:
-            sql, order = self._words_insert_sql()
-            values = {"created_by": owner, "created_at": now}
-            if order is not None:  # positional: every row the same tuple but for its descriptor
-                at = order.index("descriptor")
-                head, tail = tuple(values[k] for k in order[:at]), tuple(values[k] for k in order[at + 1 :])
-                params = [(*head, r, *tail) for r in rows]
-            else:
-                params = [{"descriptor": r, **values} for r in rows]
-            self._conn().exec_driver_sql(sql, params)
+            _sql.run(self, "insert_words", [{"descriptor": r, "created_by": owner, "created_at": now} for r in rows])
         # the insert takes ids in the order given and no other writer adds words under the change counter's
         # lock, so the last len(rows) ids are the rows' ids, in order; checked exactly (the stored descriptors, in
         # that order, are the rows) without a per-row dict
@@ -506,16 +498,6 @@ class Writer:
         if len(back) != len(rows) or [bytes(desc) for _, desc in back] != rows:
             raise StorageError("visual words were added by another writer during this one's insert")
         return np.fromiter((wid for wid, _ in back), np.int64, len(back))
-
-    def _words_insert_sql(self) -> tuple[str, tuple[str, ...] | None]:
-        """The visual_word INSERT compiled for the dialect: (SQL, positional parameter order or None: named)."""
-        cached = self._store._stmt_cache.get("visual_word+")
-        if cached is None:
-            stmt = S.VisualWord.__table__.insert().values(descriptor=b"", created_by=None, created_at=0.0)
-            compiled = stmt.compile(dialect=self._s.get_bind().dialect)
-            cached = self._store._stmt_cache["visual_word+"] = (
-                str(compiled), tuple(compiled.positiontup) if compiled.positional else None)
-        return cached
 
     # -- retention
     def _prune(self, place_ids: Iterable[int] | None, keep_last: int) -> list[int]:
