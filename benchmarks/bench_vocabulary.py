@@ -100,7 +100,45 @@ def main(argv: list[str] | None = None) -> int:
               f" | faiss flat search alone mean {np.nanmean(f):.2f} median {np.nanmedian(f):.2f} ms"
               f" | ratio of means {np.nanmean(v) / np.nanmean(f):.2f}")
     print(f"ORB features per frame (yardstick, thread CPU) median {np.median(orb) * 1e3:.2f} ms")
-    return 0 if same else 1
+    pairs_same = ratio_test(descs, faiss)
+    return 0 if same and pairs_same else 1
+
+
+def ratio_test(descs: list[np.ndarray], faiss) -> bool:
+    """The verification's 2-NN + Lowe's ratio test (``verification.ratio_matches``: ``hamming.two_nearest``)
+    against faiss' k=2 flat search (index built and searched, as the verification did before), on each frame
+    against the frame 5 before it (a revisit candidate's size), alternating which runs first."""
+    from semslam_core.verification import ratio_matches
+
+    t_ours, t_faiss, same = [], [], True
+    pairs = [(descs[i], descs[i - 5]) for i in range(5, len(descs)) if len(descs[i]) and len(descs[i - 5]) >= 2]
+    ratio_matches(*pairs[0], 0.8)  # compiled / loaded from the cache before timing
+    for i, (q, t) in enumerate(pairs):
+        def ours(q=q, t=t):
+            c = time.thread_time()
+            got = ratio_matches(q, t, 0.8)
+            t_ours.append(time.thread_time() - c)
+            return got
+
+        def flat(q=q, t=t):
+            c = time.thread_time()
+            index = faiss.IndexBinaryFlat(256)
+            index.add(t)
+            dist, ids = index.search(q, 2)
+            ok = np.flatnonzero((ids[:, 1] >= 0) & (dist[:, 0] < 0.8 * dist[:, 1]))
+            t_faiss.append(time.thread_time() - c)
+            return ok, ids[ok, 0]
+
+        if i % 2:
+            a, b = ours(), flat()
+        else:
+            b = flat()
+            a = ours()
+        same &= bool(np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1]))
+    o, f = np.array(t_ours) * 1e3, np.array(t_faiss) * 1e3
+    print(f"ratio test (2-NN, {len(pairs)} frame pairs): two_nearest median {np.median(o):.3f} ms | faiss k=2 "
+          f"median {np.median(f):.3f} ms | ratio {np.median(o) / np.median(f):.2f}; same pairs: {same}")
+    return same
 
 
 if __name__ == "__main__":

@@ -1,4 +1,5 @@
-"""Exact nearest 256-bit binary word by Hamming distance: the visual vocabulary's search (issue 16).
+"""Exact nearest 256-bit binary word by Hamming distance: the visual vocabulary's search (issue 16), and the
+2-NN of the revisit verification's ratio test (``two_nearest``, below).
 
 The same answer as faiss' binary flat search with k=1 (``faiss.knn_hamming``; the tests use it as the oracle):
 the smallest Hamming distance over all words and, among words at that distance, the lowest row. The words are
@@ -77,6 +78,40 @@ except RuntimeError:  # no writable cache location (a read-only install without 
     _nearest_kernel = numba.njit(_SIGNATURE, nogil=True, cache=False, boundscheck=False)(_nearest_py)
 
 
+_TWO_SIGNATURE = ("void(uint64[:, ::1], uint64[::1], uint64[::1], uint64[::1], uint64[::1], int64[::1], int64[::1], "
+                  "int64[::1])")
+
+
+def _two_nearest_py(q, c0, c1, c2, c3, out_row, out_d1, out_d2):  # pragma: no cover (compiled)
+    """Per query: the nearest train row (lowest row among equals), its distance and the second smallest distance
+    (the next train row's; equal to the first on a tie). One vectorised pass stores the distances and reduces
+    ``distance << 23 | row`` to its minimum, a second pass takes the minimum without the nearest row."""
+    n = c0.shape[0]
+    dist = np.empty(n, np.uint32)
+    shift = np.uint32(23)
+    mask = np.uint32(CHUNK_ROWS - 1)
+    for a in range(q.shape[0]):
+        a0, a1, a2, a3 = q[a, 0], q[a, 1], q[a, 2], q[a, 3]
+        key = np.uint32(0xFFFFFFFF)
+        for w in range(n):
+            x = np.uint32(_popcount(a0 ^ c0[w]) + _popcount(a1 ^ c1[w]) + _popcount(a2 ^ c2[w])
+                          + _popcount(a3 ^ c3[w]))
+            dist[w] = x
+            key = min(key, (x << shift) | np.uint32(w))
+        best = np.int64(key & mask)
+        dist[best] = np.uint32(NO_WORD)
+        second = np.uint32(NO_WORD)
+        for w in range(n):
+            second = min(second, dist[w])
+        out_row[a], out_d1[a], out_d2[a] = best, np.int64(key >> shift), np.int64(second)
+
+
+try:
+    _two_nearest_kernel = numba.njit(_TWO_SIGNATURE, nogil=True, cache=True, boundscheck=False)(_two_nearest_py)
+except RuntimeError:  # as above
+    _two_nearest_kernel = numba.njit(_TWO_SIGNATURE, nogil=True, cache=False, boundscheck=False)(_two_nearest_py)
+
+
 def as_lanes(descriptors: np.ndarray) -> np.ndarray:
     """(n, 32) uint8 descriptors -> (n, 4) uint64 lanes (a copy: aligned whatever the input's offset)."""
     d = np.ascontiguousarray(descriptors, dtype=np.uint8)
@@ -104,3 +139,19 @@ def nearest(queries: np.ndarray, columns: np.ndarray, start: int, stop: int,
         c = [columns[j, start:stop] for j in range(LANES)]
         _nearest_kernel(q, c[0], c[1], c[2], c[3], int(chunk_rows), rows, dist)
     return rows[:nq], dist[:nq]
+
+
+def two_nearest(queries: np.ndarray, train: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Hamming 2-NN of each query among ``train`` (both (n, 32) uint8): (nearest row, its distance, the second
+    smallest distance), int64; the same as faiss' binary flat search with k=2 (``IndexBinaryFlat.search``) and
+    OpenCV's ``BFMatcher(NORM_HAMMING).knnMatch(k=2)`` up to the order of equal distances. Needs >= 2 train rows.
+    Releases the GIL (Lowe's ratio test of the revisit verification, ``verification.ratio_matches``)."""
+    t = as_lanes(train)
+    if not 2 <= len(t) < CHUNK_ROWS:
+        raise ValueError(f"two_nearest needs 2..{CHUNK_ROWS - 1} train rows, got {len(t)}")
+    q = as_lanes(queries)
+    cols = np.ascontiguousarray(t.T)
+    rows, d1, d2 = (np.empty(len(q), np.int64) for _ in range(3))
+    if len(q):
+        _two_nearest_kernel(q, cols[0], cols[1], cols[2], cols[3], rows, d1, d2)
+    return rows, d1, d2

@@ -72,3 +72,32 @@ def test_unaligned_and_strided_queries():
         hamming.nearest(np.zeros((2, 16), np.uint8), _columns(words), 0, 100)
     with pytest.raises(ValueError, match="chunk_rows"):
         hamming.nearest(buf, _columns(words), 0, 100, chunk_rows=hamming.CHUNK_ROWS + 1)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), n_train=st.integers(2, 300), n_queries=st.integers(0, 41),
+       distinct=st.integers(1, 40), flips=st.floats(0.0, 0.5))
+def test_two_nearest_equals_faiss_flat_k2(seed, n_train, n_queries, distinct, flips):
+    """The verification's 2-NN (Lowe's ratio test): both distances as faiss' k=2 search, the nearest row wherever
+    it is unique (the ratio test only keeps those), the lowest row among equals otherwise."""
+    rng = np.random.default_rng(seed)
+    codes = rng.integers(0, 256, (distinct, 32), dtype=np.uint8)
+    train = codes[rng.integers(0, distinct, n_train)]
+    bits = rng.random((n_queries, 256)) < flips
+    q = codes[rng.integers(0, distinct, n_queries)] ^ np.packbits(bits, axis=1)
+    rows, d1, d2 = hamming.two_nearest(q, train)
+    index = faiss.IndexBinaryFlat(256)
+    index.add(train)
+    dist, ids = index.search(np.ascontiguousarray(q).reshape(-1, 32), 2)
+    np.testing.assert_array_equal(d1, dist[:, 0])
+    np.testing.assert_array_equal(d2, dist[:, 1])
+    unique = d1 < d2
+    np.testing.assert_array_equal(rows[unique], ids[unique, 0])
+    full = np.unpackbits(q[:, None, :] ^ train[None, :, :], axis=2).sum(axis=2)
+    if len(q):
+        np.testing.assert_array_equal(rows, np.argmin(full, axis=1))  # lowest row among equals
+
+
+def test_two_nearest_needs_two_train_rows():
+    with pytest.raises(ValueError, match="train rows"):
+        hamming.two_nearest(np.zeros((3, 32), np.uint8), np.zeros((1, 32), np.uint8))
