@@ -89,8 +89,12 @@ class Features:
 
 
 def grey_uint8(image: np.ndarray) -> np.ndarray:
+    """HxW uint8 grey levels of a grey / BGR(A) frame; uint16 scaled by 255/65535 and rounded, as the patch
+    signatures' grey (``patch_signature.grey_u8``: the same levels for every consumer of a frame)."""
+    if image.dtype == np.uint16:
+        image = cv2.convertScaleAbs(image, alpha=255.0 / 65535.0)
     if image.ndim == 3:
-        image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+        image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY if image.shape[2] == 3 else cv2.COLOR_BGRA2GRAY)
     if image.dtype != np.uint8:
         image = cv2.convertScaleAbs(image)
     return image

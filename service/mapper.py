@@ -47,7 +47,7 @@ from semslam_core.patch_memory import PatchMemory, PatchRecord
 from semslam_core.patch_signature import patch_signatures
 from semslam_core.pipeline import FrameDescription, SemanticPipeline
 from semslam_core.place_words import analysis_image, as_dict, frame_words
-from semslam_core.retrieval_descriptor import FeatureExtractor, Features
+from semslam_core.retrieval_descriptor import FeatureExtractor, Features, grey_uint8
 from semslam_core.revisit_detector import KeyframeVectors, RevisitDetector
 from semslam_core.semantic_descriptor import SemanticDescriptor, describe
 from semslam_core.visual_vocabulary import VisualVocabulary
@@ -256,10 +256,16 @@ class Mapper:
         ext = getattr(self._local, "extractor", None)
         if ext is None:
             ext = self._local.extractor = FeatureExtractor(self.rcfg.features)
-        sig = patch_signatures(image, self.core.grid, self.core.signature) if signatures else None
-        feats = ext.features(image)
-        grad = ext.gradient(image)
-        hog = ext.hog(image)
+        grey = grey_uint8(image)  # once for the ORB features, gradient grid, hog and (BGR frames) signatures
+        if signatures:
+            bgr = image.ndim == 3 and image.shape[2] == 3 and image.dtype == np.uint8
+            src = grey if bgr and "hsv" not in self.core.signature.channels else image  # the same grey levels
+            sig = patch_signatures(src, self.core.grid, self.core.signature)
+        else:
+            sig = None
+        feats = ext.features(grey)
+        grad = ext.gradient(grey)
+        hog = ext.hog(grey)
         scores, small, words_ms = None, image, 0.0
         if words:
             tw = time.perf_counter()

@@ -95,3 +95,37 @@ def test_mapper_places_follow_the_areas(mapped):
           f"\nmapper new places vs camera area:    {segmentation_scores(new, area_changes(tour), len(tour))}")
     assert by_position["detected"] == by_position["changes"], by_position
     assert by_position["spurious_per_100"] <= 1.0, by_position
+
+
+def test_prepare_converts_to_grey_once_with_the_same_results(tmp_path):
+    """``Mapper._prepare`` converts a frame to grey once for every grey consumer: its signatures, ORB features,
+    gradient grid and hog equal those computed from the frame itself, for BGR, BGRA, grey and uint16 frames
+    (whose ORB features are those of the 8-bit frame)."""
+    import cv2
+
+    from semslam_core.patch_signature import patch_signatures
+    from semslam_core.retrieval_descriptor import FeatureExtractor
+    from service.config import load_settings
+    from storage import open_map_store
+
+    store = open_map_store(f"sqlite:///{tmp_path / 'map.db'}")
+    mapper = mapper_mod.Mapper(store, load_settings(None))
+    try:
+        _, bgr, _, _ = next(iter(iter_frames(SEED, 20, (320, 240))))
+        ext = FeatureExtractor(mapper.rcfg.features)
+        frames = [bgr, cv2.cvtColor(bgr, cv2.COLOR_BGR2BGRA), cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY),
+                  bgr.astype(np.uint16) * 257]
+        for image in frames:
+            prep = mapper._prepare(image, thumbnail=False)
+            np.testing.assert_array_equal(prep.signatures, patch_signatures(image, mapper.core.grid,
+                                                                            mapper.core.signature))
+            want = ext.features(image)
+            np.testing.assert_array_equal(prep.features.points, want.points)
+            np.testing.assert_array_equal(prep.features.descriptors, want.descriptors)
+            np.testing.assert_array_equal(prep.gradient, ext.gradient(image))
+            np.testing.assert_array_equal(prep.hog, ext.hog(image))
+            # the same grey levels as the 8-bit frame (uint16 scaled, not saturated)
+            np.testing.assert_array_equal(prep.features.descriptors, ext.features(bgr).descriptors)
+    finally:
+        mapper.close()
+        store.close()
