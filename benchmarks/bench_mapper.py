@@ -18,6 +18,11 @@ storage). OpenCV, BLAS and faiss run on one thread each. Sections (each prints i
   holds ``--synthetic`` (default 100k) synthetic keyframes (another robot; 300 Zipf-drawn visual words, a random
   unit gradient vector, 80 layout terms each), frames alternating between the two: the added median ms per
   frame (goal <= 2 ms); and the retrieval index query alone at that size, p50 / p99 (goal p99 <= 5 ms).
+* ``threads`` (not in the default sections): what one process' two mapping threads give over one (the daemon's
+  two workers with several robots), on one mapper: ``--frames`` frames of robot ``a`` alone, then two threads
+  mapping robots ``b`` and ``c`` at once (the same frames), frames/s and the ratio; then the same with each
+  frame's pixel work (``Mapper._prepare`` but the vocabulary search) done beforehand, untimed: the part of a
+  frame that two threads cannot overlap (shared state under the mapper lock, Python under the GIL).
 
     .venv/bin/python benchmarks/bench_mapper.py [--frames 300] [--sizes 640x480] [--lookups 100]
         [--growth 2000] [--synthetic 100000] [--sections stages,growth,synthetic]
@@ -250,6 +255,48 @@ def synthetic(size: tuple[int, int], frames: int, n: int, seed: int) -> None:
           f"(goal p99 <= 5 ms: {_met(p99 <= 5)})")
 
 
+def threads(size: tuple[int, int], frames: int, seed: int) -> None:
+    import dataclasses
+    import threading
+
+    images = [decode(b) for b in jpeg_frames(seed, frames + 20, size)]
+    for mode in ("whole frame", "pixel work done beforehand"):
+        with tempfile.TemporaryDirectory() as tmp:
+            mapper, store = open_mapper(tmp, "threads")
+            if mode != "whole frame":
+                own = mapper._prepare
+                done = {id(im): own(im, thumbnail=True, words=True) for im in images}
+
+                def prepared(image, thumbnail, words=False, signatures=True, done=done, mapper=mapper):
+                    p = done[id(image)]  # the vocabulary search stays: it depends on the words so far
+                    voc = mapper.detector.vocabulary
+                    return dataclasses.replace(p, nearest=voc.snapshot_nearest(p.features.descriptors)
+                                               if len(p.features) else None)
+
+                mapper._prepare = prepared
+            for i in range(20):  # warm: vocabulary, index, caches
+                mapper.process_frame("warm", images[i], i, float(i))
+
+            def run(robot: str, mapper=mapper) -> None:
+                for i, im in enumerate(images[20:]):
+                    mapper.process_frame(robot, im, i, float(i))
+
+            t = time.perf_counter()
+            run("a")
+            one = frames / (time.perf_counter() - t)
+            pair = [threading.Thread(target=run, args=(r,)) for r in ("b", "c")]
+            t = time.perf_counter()
+            for th in pair:
+                th.start()
+            for th in pair:
+                th.join()
+            two = 2 * frames / (time.perf_counter() - t)
+            mapper.close()
+            store.close()
+        print(f"threads ({mode}): 1 thread {one:.1f} frames/s ({1e3 / one:.1f} ms per frame), 2 threads {two:.1f} "
+              f"frames/s: {two / one:.2f}x; load {os.getloadavg()[0]:.1f}")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=300, help="frames of the stages / synthetic sections")
@@ -257,7 +304,7 @@ def main(argv=None) -> int:
     ap.add_argument("--lookups", type=int, default=100)
     ap.add_argument("--growth", type=int, default=2000, help="frames of the growth tour (640x480)")
     ap.add_argument("--synthetic", type=int, default=100_000, help="synthetic keyframes of the synthetic section")
-    ap.add_argument("--sections", default="stages,growth,synthetic")
+    ap.add_argument("--sections", default="stages,growth,synthetic", help="also: threads")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)
@@ -278,6 +325,8 @@ def main(argv=None) -> int:
         growth((640, 480), args.growth, args.seed)
     if "synthetic" in sections:
         synthetic((640, 480), args.frames, args.synthetic, args.seed)
+    if "threads" in sections:
+        threads((640, 480), args.frames, args.seed)
     return 0
 
 
