@@ -120,15 +120,13 @@ def _region_sums(g, y0, x0, h, w, ph, pw, ii, cols, codes, sums, r0, c0):  # pra
 
 def _coarseness_sums_py(g, ph, pw, per_patch, ii, cols, codes, sums):  # pragma: no cover (compiled)
     """Per-patch sums of ``S_best`` over the grid ``sums.shape`` of ``ph x pw`` patches of ``g`` (uint8, cropped to
-    the grid); neighbourhoods over the frame, or over each patch alone when ``per_patch``."""
+    the grid); neighbourhoods over the frame (one region), or over each patch alone when ``per_patch``."""
     rows, ncols = sums.shape
     sums[:, :] = 0
-    if per_patch:
-        for r in range(rows):
-            for c in range(ncols):
-                _region_sums(g, r * ph, c * pw, ph, pw, ph, pw, ii, cols, codes, sums, r, c)
-    else:
-        _region_sums(g, 0, 0, rows * ph, ncols * pw, ph, pw, ii, cols, codes, sums, 0, 0)
+    n_r, n_c, h, w = (rows, ncols, ph, pw) if per_patch else (1, 1, rows * ph, ncols * pw)
+    for r in range(n_r):  # the same call in both scopes: numba compiles _region_sums once
+        for c in range(n_c):
+            _region_sums(g, r * h, c * w, h, w, ph, pw, ii, cols, codes, sums, r * h // ph, c * w // pw)
 
 
 def _coarseness_low_py(g, ph, pw, rows, ncols, per_patch, ii, cols, codes, out):  # pragma: no cover (compiled)
@@ -177,8 +175,8 @@ def _direction_region(g, y0, x0, h, w, ph, pw, lut, idx, hist, r0, c0):  # pragm
             d_v = (np.int32(am[x]) + np.int32(a0[x]) + np.int32(ap[x])) - (np.int32(cm[x]) + np.int32(c0_[x])
                                                                             + np.int32(cp[x]))
             idx[x + 1] = np.int32((d_h + GRAD_MAX) * LUT_SIDE + d_v + GRAD_MAX)
-        idx[0] = _grad_index(ra, rb, rc, 0, 0, min(1, w - 1))
-        idx[w - 1] = _grad_index(ra, rb, rc, max(w - 2, 0), w - 1, w - 1)
+        for xb in range(0, w, max(w - 1, 1)):  # the first and the last column, reflected
+            idx[xb] = _grad_index(ra, rb, rc, max(xb - 1, 0), xb, min(xb + 1, w - 1))
         r = r0 + y // ph
         for c in range(w // pw):
             for x in range(c * pw, (c + 1) * pw):
@@ -187,15 +185,13 @@ def _direction_region(g, y0, x0, h, w, ph, pw, lut, idx, hist, r0, c0):  # pragm
 
 def _direction_counts_py(g, ph, pw, per_patch, lut, idx, hist):  # pragma: no cover (compiled)
     """Direction-bin counts ``hist[r, c, copy, bin]`` of the ``ph x pw`` patches of ``g`` (cropped to the grid),
-    Prewitt over the frame or over each patch alone when ``per_patch``."""
+    Prewitt over the frame (one region) or over each patch alone when ``per_patch``."""
     rows, ncols = hist.shape[0], hist.shape[1]
     hist[:] = 0
-    if per_patch:
-        for r in range(rows):
-            for c in range(ncols):
-                _direction_region(g, r * ph, c * pw, ph, pw, ph, pw, lut, idx, hist, r, c)
-    else:
-        _direction_region(g, 0, 0, rows * ph, ncols * pw, ph, pw, lut, idx, hist, 0, 0)
+    n_r, n_c, h, w = (rows, ncols, ph, pw) if per_patch else (1, 1, rows * ph, ncols * pw)
+    for r in range(n_r):
+        for c in range(n_c):
+            _direction_region(g, r * h, c * w, h, w, ph, pw, lut, idx, hist, r * h // ph, c * w // pw)
 
 
 _direction_counts = _jit(_direction_counts_py)
