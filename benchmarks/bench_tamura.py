@@ -87,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
 
     g = greys[0]
     for name, call in (("coarseness", lambda: tk.coarseness_sums(g, GRID.rows, GRID.cols, ph, pw, args.scope)),
-                       ("direction (and its table)",
+                       ("direction",
                         lambda: tk.direction_counts(g, GRID.rows, GRID.cols, ph, pw, args.scope)),
                        ("contrast", lambda: tk.contrast_moments(g, GRID.rows, GRID.cols, ph, pw))):
         w, c = time.perf_counter(), time.process_time()

@@ -12,8 +12,8 @@ kept as the tests' oracle), which made ~35 full-frame passes and re-took the GIL
   is the max of the integer key ``max(E_k,h, E_k,v) 4^5 8 + (7 - k)``; per patch the integer sum of ``S_best``
   (eq. 4.7's mean once divided by the patch area). ``scope="patch"`` runs the same code on every patch alone.
 * **Direction bins** (eq. 4.13-4.17). Prewitt ``dH``, ``dV`` in integers (reflected by 1 px at the frame or the
-  patch border) and one lookup in a table of the bin, or 16 for ``|dH| + |dV| < 24``, of every pair in
-  ``-765..765``, built by the reference's own OpenCV calls (``cv2.phase`` ...), so the bins are OpenCV's exactly.
+  patch border), the bin of theta by the float32 operations of ``cv2.phase`` and ``cv2.convertScaleAbs``
+  (fma included), 16 for ``|dH| + |dV| < 24``: OpenCV's bin for every one of the 1531^2 possible pairs (tests).
 * **Contrast moments** (eq. 4.8-4.12): float32 patch mean and means of ``(x - m)^2``, ``(x - m)^4``, the sums
   added in the order of OpenCV's block-sum INTER_AREA (``s += ((a + b) + c) + d`` per 4 values of the patch in
   row-major order), so the float32 roundings are the same too.
@@ -26,13 +26,14 @@ from __future__ import annotations
 import math
 import threading
 
-import cv2
+import llvmlite.ir as ir
 import numba
 import numpy as np
+from numba import types
+from numba.extending import intrinsic
 
 PAD = 32  # reach of the largest coarseness window pair (2^5)
 GRAD_MAX = 3 * 255  # largest |Prewitt dH| or |dV| on 0..255 grey
-LUT_SIDE = 2 * GRAD_MAX + 1
 DIRECTION_BINS = 16
 DIRECTION_THRESHOLD = 12.0
 
@@ -41,9 +42,9 @@ def _jit(fn):
     """A kernel: ``nogil``, compiled on its first call (a few seconds, once: then loaded from numba's cache beside
     this module or in the user's cache folder, ~0.1 s each) so that importing the package stays cheap."""
     try:
-        return numba.njit(nogil=True, cache=True, boundscheck=False)(fn)
+        return numba.njit(nogil=True, cache=True, boundscheck=False, error_model="numpy")(fn)
     except RuntimeError:  # no writable cache location (a read-only install without a home): compile in memory
-        return numba.njit(nogil=True, cache=False, boundscheck=False)(fn)
+        return numba.njit(nogil=True, cache=False, boundscheck=False, error_model="numpy")(fn)
 
 
 @numba.njit(cache=True)
@@ -146,22 +147,66 @@ _coarseness_sums = _jit(_coarseness_sums_py)
 _coarseness_low = _jit(_coarseness_low_py)
 
 
+@intrinsic
+def _fma(typingctx, a, b, c):
+    """LLVM's fused multiply-add on float32 (``v_fma`` of OpenCV's SIMD code; numba has no fma of its own)."""
+    sig = types.float32(types.float32, types.float32, types.float32)
+
+    def codegen(context, builder, signature, args):
+        f32 = ir.FloatType()
+        fn = builder.module.declare_intrinsic("llvm.fma", [f32], ir.FunctionType(f32, [f32, f32, f32]))
+        return builder.call(fn, args)
+
+    return sig, codegen
+
+
+# OpenCV's fastAtan32 (modules/core/src/mathfuncs_core.simd.hpp, v_atan_f32), degrees, and the float32 scales
+_P1 = np.float32(0.9997878412794807) * np.float32(180 / math.pi)
+_P3 = np.float32(-0.3258083974640975) * np.float32(180 / math.pi)
+_P5 = np.float32(0.1555786518463281) * np.float32(180 / math.pi)
+_P7 = np.float32(-0.04432655554792128) * np.float32(180 / math.pi)
+_EPS = np.float32(np.finfo(np.float64).eps)
+_RAD = np.float32(math.pi / 180)  # cv2.phase in radians
+_BIN_SCALE = np.float32(DIRECTION_BINS / math.pi)  # cv2.convertScaleAbs(alpha=16 / pi, beta=8)
+_BIN_SHIFT = np.float32(DIRECTION_BINS / 2)
+_WEAK = 2 * int(DIRECTION_THRESHOLD)  # |dH| + |dV| < 24 <=> |dG| < 12
+
+
+@numba.njit(cache=True, error_model="numpy")  # no ZeroDivisionError branch: the loop over pixels vectorises
+def _bin(d_h, d_v):  # pragma: no cover (compiled)
+    """Tamura's bin (0..15) of the Prewitt pair ``(dH, dV)`` (integers), 16 for a weak pixel: the operations of
+    ``cv2.phase`` (SIMD path: min / max, fma) and ``cv2.convertScaleAbs`` (fma, round half to even) in float32,
+    so the same bin as the OpenCV implementation for every pair (tests: all of -765..765 squared)."""
+    x = np.float32(d_h)
+    y = np.float32(d_v)
+    ax = abs(x)
+    ay = abs(y)
+    c = min(ax, ay) / (max(ax, ay) + _EPS)
+    cc = c * c
+    a = _fma(_fma(_fma(cc, _P7, _P5), cc, _P3), cc, _P1) * c
+    a = a if ax >= ay else np.float32(90.0) - a
+    a = np.float32(180.0) - a if x < 0 else a
+    a = np.float32(360.0) - a if y < 0 else a
+    b = np.int32(np.rint(abs(_fma(a * _RAD, _BIN_SCALE, _BIN_SHIFT)))) & (DIRECTION_BINS - 1)
+    return np.int32(DIRECTION_BINS) if abs(d_h) + abs(d_v) < _WEAK else b
+
+
 @numba.njit(cache=True)
-def _grad_index(ra, rb, rc, xl, x, xr):  # pragma: no cover (compiled)
-    """LUT index of the Prewitt ``(dH, dV)`` at column ``x`` of rows ``ra`` (above), ``rb``, ``rc`` (below), the
-    left / right neighbours at columns ``xl`` / ``xr``."""
+def _edge_bin(ra, rb, rc, xl, x, xr):  # pragma: no cover (compiled)
+    """``_bin`` at column ``x`` of rows ``ra`` (above), ``rb``, ``rc`` (below), the left / right neighbours at
+    columns ``xl`` / ``xr``."""
     d_h = (np.int32(ra[xr]) + np.int32(rb[xr]) + np.int32(rc[xr])) - (np.int32(ra[xl]) + np.int32(rb[xl])
                                                                        + np.int32(rc[xl]))
     d_v = (np.int32(ra[xl]) + np.int32(ra[x]) + np.int32(ra[xr])) - (np.int32(rc[xl]) + np.int32(rc[x])
                                                                       + np.int32(rc[xr]))
-    return np.int32((d_h + GRAD_MAX) * LUT_SIDE + d_v + GRAD_MAX)
+    return _bin(d_h, d_v)
 
 
 @numba.njit(cache=True)
-def _direction_region(g, y0, x0, h, w, ph, pw, lut, idx, hist, r0, c0):  # pragma: no cover (compiled)
-    """Count the direction bin (``lut``; 16 = weak) of every pixel of the region ``g[y0:y0+h, x0:x0+w]``
-    reflected by 1 px into ``hist[r0 + r, c0 + c, x & 3, bin]`` of its ``ph x pw`` patch (four interleaved copies:
-    consecutive pixels of one bin do not wait on each other's increment)."""
+def _direction_region(g, y0, x0, h, w, ph, pw, bins, hist, r0, c0):  # pragma: no cover (compiled)
+    """Count the direction bin (16 = weak) of every pixel of the region ``g[y0:y0+h, x0:x0+w]`` reflected by 1 px
+    into ``hist[r0 + r, c0 + c, x & 3, bin]`` of its ``ph x pw`` patch (four interleaved copies: consecutive
+    pixels of one bin do not wait on each other's increment)."""
     for y in range(h):
         ra = g[y0 + _reflect(y - 1, h), x0 : x0 + w]
         rb = g[y0 + y, x0 : x0 + w]
@@ -174,16 +219,16 @@ def _direction_region(g, y0, x0, h, w, ph, pw, lut, idx, hist, r0, c0):  # pragm
                                                                             + np.int32(cm[x]))
             d_v = (np.int32(am[x]) + np.int32(a0[x]) + np.int32(ap[x])) - (np.int32(cm[x]) + np.int32(c0_[x])
                                                                             + np.int32(cp[x]))
-            idx[x + 1] = np.int32((d_h + GRAD_MAX) * LUT_SIDE + d_v + GRAD_MAX)
+            bins[x + 1] = _bin(d_h, d_v)
         for xb in range(0, w, max(w - 1, 1)):  # the first and the last column, reflected
-            idx[xb] = _grad_index(ra, rb, rc, max(xb - 1, 0), xb, min(xb + 1, w - 1))
+            bins[xb] = _edge_bin(ra, rb, rc, max(xb - 1, 0), xb, min(xb + 1, w - 1))
         r = r0 + y // ph
         for c in range(w // pw):
             for x in range(c * pw, (c + 1) * pw):
-                hist[r, c0 + c, x & 3, lut[idx[x]]] += 1
+                hist[r, c0 + c, x & 3, bins[x]] += 1
 
 
-def _direction_counts_py(g, ph, pw, per_patch, lut, idx, hist):  # pragma: no cover (compiled)
+def _direction_counts_py(g, ph, pw, per_patch, bins, hist):  # pragma: no cover (compiled)
     """Direction-bin counts ``hist[r, c, copy, bin]`` of the ``ph x pw`` patches of ``g`` (cropped to the grid),
     Prewitt over the frame (one region) or over each patch alone when ``per_patch``."""
     rows, ncols = hist.shape[0], hist.shape[1]
@@ -191,39 +236,17 @@ def _direction_counts_py(g, ph, pw, per_patch, lut, idx, hist):  # pragma: no co
     n_r, n_c, h, w = (rows, ncols, ph, pw) if per_patch else (1, 1, rows * ph, ncols * pw)
     for r in range(n_r):
         for c in range(n_c):
-            _direction_region(g, r * h, c * w, h, w, ph, pw, lut, idx, hist, r * h // ph, c * w // pw)
+            _direction_region(g, r * h, c * w, h, w, ph, pw, bins, hist, r * h // ph, c * w // pw)
+
+
+def _pair_bins_py(d_h, d_v, out):  # pragma: no cover (compiled)
+    """``out[i] = _bin(d_h[i], d_v[i])`` (the tests' exhaustive check)."""
+    for i in range(len(d_h)):
+        out[i] = _bin(d_h[i], d_v[i])
 
 
 _direction_counts = _jit(_direction_counts_py)
-
-
-def _build_direction_lut() -> np.ndarray:
-    """Bin of every Prewitt pair ``(dH, dV)`` in ``-765..765`` (index ``(dH + 765) 1531 + dV + 765``) by the very
-    OpenCV operations of the reference (``cv2.phase``, ``cv2.convertScaleAbs``, the ``|dH| + |dV| < 24``
-    threshold): 16 for a weak pixel. ``cv2.phase`` is elementwise and its SIMD and scalar paths agree on every
-    pair (tests), so a table lookup gives the reference's bin exactly."""
-    v = np.arange(-GRAD_MAX, GRAD_MAX + 1, dtype=np.float32)
-    d_h = np.ascontiguousarray(np.repeat(v, LUT_SIDE)).reshape(1, -1)
-    d_v = np.ascontiguousarray(np.tile(v, LUT_SIDE)).reshape(1, -1)
-    n = DIRECTION_BINS
-    phase = cv2.phase(d_h, d_v)
-    bins = cv2.bitwise_and(cv2.convertScaleAbs(phase, alpha=n / math.pi, beta=n / 2), n - 1).reshape(-1)
-    weak = (np.abs(d_h) + np.abs(d_v)).reshape(-1) < 2.0 * DIRECTION_THRESHOLD
-    bins[weak] = n
-    return bins
-
-
-_LUT: list[np.ndarray] = []
-_LUT_LOCK = threading.Lock()
-
-
-def direction_lut() -> np.ndarray:
-    """The (1531^2,) uint8 bin table, built on first use (~0.1 s, 2.3 MB)."""
-    if not _LUT:
-        with _LUT_LOCK:
-            if not _LUT:
-                _LUT.append(_build_direction_lut())
-    return _LUT[0]
+_pair_bins = _jit(_pair_bins_py)
 
 
 @numba.njit(cache=True)
@@ -402,10 +425,17 @@ def coarseness_low_bits(g: np.ndarray, rows: int, cols: int, ph: int, pw: int, s
 def direction_counts(g: np.ndarray, rows: int, cols: int, ph: int, pw: int, scope: str) -> np.ndarray:
     """(rows * cols, 16) int64 counts of the edge pixels per direction bin and ``ph x pw`` patch of the uint8 image
     ``g`` (cropped to the grid), Prewitt over the frame (``scope="frame"``) or over each patch alone (``"patch"``)."""
-    g, per_patch, _, _, idx = _region(g, rows, cols, ph, pw, scope)
+    g, per_patch, _, _, bins = _region(g, rows, cols, ph, pw, scope)
     hist = np.empty((rows, cols, 4, DIRECTION_BINS + 1), np.int64)
-    _direction_counts(g, ph, pw, per_patch, direction_lut(), idx, hist)
+    _direction_counts(g, ph, pw, per_patch, bins, hist)
     return hist.sum(axis=2).reshape(rows * cols, -1)[:, :DIRECTION_BINS]
+
+
+def pair_bins(d_h: np.ndarray, d_v: np.ndarray) -> np.ndarray:
+    """The kernel's bin (16 = weak) of each Prewitt pair ``(d_h[i], d_v[i])`` (int32 arrays), for the tests."""
+    out = np.empty(len(d_h), np.int32)
+    _pair_bins(np.ascontiguousarray(d_h, np.int32), np.ascontiguousarray(d_v, np.int32), out)
+    return out
 
 
 def _nearest_map(n: int, parts: int) -> np.ndarray:

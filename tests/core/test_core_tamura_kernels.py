@@ -152,22 +152,29 @@ def test_non_contiguous_and_float_grey():
     assert np.array_equal(ps.direction_histograms(f, G), ps.direction_histograms(g, G))
 
 
-def test_direction_table_is_opencv_on_every_pair_simd_and_scalar():
-    """The table was built by cv2.phase on one long row (its SIMD path); the scalar path (one element per row)
-    gives the same bin for every (dH, dV), so a pixel's bin does not depend on where OpenCV's loop put it."""
-    lut = tk.direction_lut()
-    v = np.arange(-tk.GRAD_MAX, tk.GRAD_MAX + 1, dtype=np.float32)
+def test_direction_bin_is_opencv_on_every_pair_simd_and_scalar():
+    """Every Prewitt pair (dH, dV) in -765..765 (all 1531^2 of them, so every pixel of any uint8 image): the kernel's
+    bin equals cv2.phase + cv2.convertScaleAbs on one long row (their SIMD paths, with fma) and on one element per
+    row (their scalar paths), weak pixels (|dH| + |dV| < 24) marked 16."""
+    v = np.arange(-tk.GRAD_MAX, tk.GRAD_MAX + 1, dtype=np.int32)
     d_h, d_v = np.repeat(v, len(v)), np.tile(v, len(v))
+    n = tk.DIRECTION_BINS
+
+    def opencv(f_h, f_v):
+        phase = cv2.phase(f_h, f_v)
+        return cv2.bitwise_and(cv2.convertScaleAbs(phase, alpha=n / math.pi, beta=n / 2), n - 1).reshape(-1)
+
+    simd = opencv(d_h.astype(np.float32).reshape(1, -1), d_v.astype(np.float32).reshape(1, -1))
     one_per_row = np.zeros((len(d_h), 2, 2), np.float32)
     one_per_row[:, 0, 0], one_per_row[:, 1, 0] = d_h, d_v
-    phase = cv2.phase(one_per_row[:, 0, :1], one_per_row[:, 1, :1]).reshape(-1)
-    n = tk.DIRECTION_BINS
-    scalar = cv2.bitwise_and(cv2.convertScaleAbs(phase, alpha=n / math.pi, beta=n / 2), n - 1).reshape(-1)
-    strong = np.abs(d_h) + np.abs(d_v) >= 2 * tk.DIRECTION_THRESHOLD
-    assert np.array_equal(lut[strong], scalar[strong])
-    assert np.all(lut[~strong] == n)
+    scalar = opencv(one_per_row[:, 0, :1], one_per_row[:, 1, :1])
+    weak = np.abs(d_h) + np.abs(d_v) < 2 * tk.DIRECTION_THRESHOLD
+    ours = tk.pair_bins(d_h, d_v)
+    assert np.all(ours[weak] == n)
+    assert np.array_equal(ours[~weak], simd[~weak])
+    assert np.array_equal(ours[~weak], scalar[~weak])
 
 
 def test_kernels_release_the_gil():
-    for kernel in (tk._coarseness_sums, tk._coarseness_low, tk._direction_counts, tk._contrast_moments):
+    for kernel in (tk._coarseness_sums, tk._coarseness_low, tk._direction_counts, tk._contrast_moments, tk._pair_bins):
         assert kernel.targetoptions["nogil"] is True
