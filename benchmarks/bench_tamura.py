@@ -11,8 +11,8 @@ Simulator frames at 640x480, JPEG q90 and decoded before timing (as ``bench_mapp
 * thread CPU ms per frame (p50 / p10), old and new alternating frame by frame: coarseness, direction counts,
   contrast, the whole ``patch_signatures`` (grey conversion and calibration included);
 * throughput over all frames on 1 thread and on 2 threads (each thread half the frames), of ``patch_signatures``
-  and of the three features alone: the kernels hold no GIL, so 2 threads approach 2x on 2 free cores;
-  the OpenCV version re-takes the GIL between its ~35 calls.
+  and of the three features alone, with the cores the 2 threads kept busy (process CPU / wall): the kernels hold
+  no GIL, so 2 threads approach 2x on 2 free cores; the OpenCV version re-takes the GIL between its ~35 calls.
 
 OpenCV runs on one thread (``cv2.setNumThreads(1)``), as in the daemon. Give the load average with the figures.
 """
@@ -60,16 +60,18 @@ def _cpu_ms(fn, *args) -> float:
     return (time.thread_time() - c) * 1e3
 
 
-def _throughput(fn, frames, threads: int) -> float:
-    """Frames per second of ``fn`` over all ``frames``, split over ``threads`` threads (wall time)."""
+def _throughput(fn, frames, threads: int) -> tuple[float, float]:
+    """(frames per second of ``fn`` over all ``frames`` split over ``threads`` threads (wall), the process' CPU time
+    over that wall time: how many cores the threads kept busy at once, at most ``threads``)."""
     parts = [frames[i::threads] for i in range(threads)]
     workers = [threading.Thread(target=lambda p=p: [fn(f) for f in p]) for p in parts]
-    w = time.perf_counter()
+    w, c = time.perf_counter(), time.process_time()
     for t in workers:
         t.start()
     for t in workers:
         t.join()
-    return len(frames) / (time.perf_counter() - w)
+    wall = time.perf_counter() - w
+    return len(frames) / wall, (time.process_time() - c) / wall
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -131,9 +133,10 @@ def main(argv: list[str] | None = None) -> int:
             ("new patch_signatures", frames, lambda f: ps.patch_signatures(f, GRID, config)),
             ("old three features", greys, kernels(0)), ("new three features", greys, kernels(1)))
     for label, data, fn in runs:
-        one = _throughput(fn, data, 1)
-        two = _throughput(fn, data, 2)
-        print(f"  {label:28s} 1 thread {one:6.1f}, 2 threads {two:6.1f} = {two / one:.2f}x")
+        one, _ = _throughput(fn, data, 1)
+        two, busy = _throughput(fn, data, 2)
+        print(f"  {label:28s} 1 thread {one:6.1f}, 2 threads {two:6.1f} = {two / one:.2f}x "
+              f"(2 threads kept {busy:.2f} cores busy)")
     return 0 if same == len(frames) else 1
 
 
