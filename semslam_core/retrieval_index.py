@@ -1,11 +1,12 @@
 """Retrieval index over stored keyframes (beyond the thesis): incremental add, k-nearest candidates by library
-calls (inverted files of C arrays read as numpy, scipy.sparse, numpy / faiss for dense vectors), never a Python
-loop over stored places.
+calls and kernels (inverted files of C arrays summed by numba, semslam_core.inverted_file; numpy / faiss for dense
+vectors), never a Python loop over stored places.
 
 Rows are positions 0..n-1 in insertion order; the caller maps rows to frame ids. Each channel scores the query
 against every stored row (sparse: through the inverted file, touching only the postings of the query's terms;
-dense: exact faiss flat index up to ``exact_limit`` rows, a faiss HNSW graph beyond). Channels are fused by
-z-scores against
+dense: exact faiss flat index up to ``exact_limit`` rows, a faiss HNSW graph beyond). The rows that may be
+candidates (``Allowed``) are held as the few that may not (removed rows, the robot's recent window), so a query
+makes no pass over n-length masks. Channels are fused by z-scores against
 the distribution of the query's similarities over the stored rows (RTAB-Map's likelihood normalisation), so
 the fusion needs no per-dataset scale: ``fused = sum_c w_c * z_c`` over the channels present in the query (a
 weighted sum: measured better than the mean on both benchmark sets, because a channel that carries nothing on a
@@ -22,105 +23,16 @@ before the cosine (the component every frame of the map shares, e.g. its season,
 
 from __future__ import annotations
 
+import bisect
 from array import array
 from dataclasses import dataclass, field
 
 import faiss
 import numpy as np
-import scipy.sparse as sp
 
+from .inverted_file import SparseChannel, SparseHits
 
-class SparseChannel:
-    """tf-idf inverted file: per term, the rows that hold it and their tf weights, in two growable C arrays
-    (``array.array``: adding a row appends to its own terms' postings only, 8 bytes per posting, never a merge;
-    queries read them as numpy views). Score of row d for query q: ``sum_t tf_q(t) idf(t)^2 tf_d(t) /
-    ||tf_q idf||``, with ``tf_d`` the L2-normalised term counts of d and ``idf(t) = log(N / df(t))`` at query
-    time; a query reads only the postings of its own terms and sums them with one sparse-to-dense scatter."""
-
-    def __init__(self, max_df: float = 0.05):
-        self.max_df = max_df  # terms in more than this share of the rows are stop words: skipped by queries
-        self.n = 0
-        self._rows: list[array] = []  # term -> rows holding it (int32, ascending)
-        self._tf: list[array] = []  # term -> tf_d(t) of each of those rows (float32)
-        self._df = np.zeros(0, np.int64)
-
-    @staticmethod
-    def _weights(terms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(unique terms, L2-normalised counts as float32) of a bag of terms (negative ids ignored)."""
-        t = np.asarray(terms, np.int64)
-        t = t[t >= 0]
-        if len(t) == 0:
-            return t, np.zeros(0, np.float32)
-        u, c = np.unique(t, return_counts=True)
-        w = c.astype(np.float32)
-        return u, w / np.float32(np.linalg.norm(w))
-
-    def _grow(self, top_term: int) -> None:
-        if top_term > len(self._df):
-            new = max(top_term, 2 * len(self._df)) - len(self._df)
-            self._df = np.concatenate([self._df, np.zeros(new, np.int64)])
-            self._rows.extend(array("i") for _ in range(new))
-            self._tf.extend(array("f") for _ in range(new))
-
-    def add(self, terms: np.ndarray) -> int:
-        u, w = self._weights(terms)
-        row = self.n
-        if len(u):
-            self._grow(int(u[-1]) + 1)
-            self._df[u] += 1
-        rows, tf = self._rows, self._tf
-        for t, wt in zip(u.tolist(), w.tolist(), strict=True):  # this row's terms, not the stored rows
-            rows[t].append(row)
-            tf[t].append(wt)
-        self.n += 1
-        return row
-
-    def bulk_add(self, rows_terms: list[np.ndarray]) -> None:
-        """Add many rows at once (rebuilding the index from stored vectors): postings sorted by term in one go."""
-        tfs = [self._weights(t) for t in rows_terms]
-        lengths = np.array([len(u) for u, _ in tfs], np.int64)
-        if lengths.sum():
-            terms = np.concatenate([u for u, _ in tfs])
-            weights = np.concatenate([w for _, w in tfs])
-            rows = np.repeat(np.arange(self.n, self.n + len(tfs), dtype=np.int32), lengths)
-            self._grow(int(terms.max()) + 1)
-            order = np.argsort(terms, kind="stable")  # stable: rows stay ascending within a term
-            terms, rows, weights = terms[order], rows[order], weights[order]
-            starts = np.flatnonzero(np.r_[True, terms[1:] != terms[:-1]])
-            ends = np.r_[starts[1:], len(terms)]
-            for s0, e0 in zip(starts.tolist(), ends.tolist(), strict=True):  # one step per distinct term
-                t = int(terms[s0])
-                self._rows[t].frombytes(rows[s0:e0].tobytes())
-                self._tf[t].frombytes(weights[s0:e0].tobytes())
-                self._df[t] += e0 - s0
-        self.n += len(tfs)
-
-    def scores(self, terms: np.ndarray) -> np.ndarray | None:
-        """Similarity of the query to every stored row (n,), ``None`` when the query has no known term."""
-        u, w = self._weights(terms)
-        if len(u) == 0 or self.n == 0:
-            return None
-        known = u < len(self._df)
-        u, w = u[known], w[known]
-        df = self._df[u]
-        keep = (df > 0) & ((df <= self.max_df * self.n) | (self.n < 200))
-        u, w, df = u[keep], w[keep], df[keep]
-        if len(u) == 0:
-            return None
-        idf = np.log(self.n / df).astype(np.float32)
-        qw = w * idf
-        qn = float(np.linalg.norm(qw))
-        if qn == 0.0:
-            return np.zeros(self.n, np.float32)
-        qv = (qw * idf) / np.float32(qn)
-        ts = u.tolist()
-        rows = np.concatenate([np.frombuffer(self._rows[t], np.int32) for t in ts])
-        vals = np.concatenate([np.frombuffer(self._tf[t], np.float32) for t in ts])
-        # the query's postings as a (query terms x rows) CSR matrix: one sparse vector-matrix product sums them
-        indptr = np.zeros(len(ts) + 1, np.int64)
-        np.cumsum(df, out=indptr[1:])
-        post = sp.csr_matrix((vals, rows, indptr), shape=(len(ts), self.n))
-        return np.asarray(qv @ post, np.float32).ravel()
+__all__ = ["Allowed", "ChannelWeights", "DenseChannel", "Query", "RetrievalIndex", "Retrieved", "SparseChannel"]
 
 
 class DenseChannel:
@@ -295,6 +207,50 @@ class Retrieved:
     channels: dict[str, np.ndarray] = field(default_factory=dict)  # z-score per channel per candidate
 
 
+class Allowed:
+    """The rows of an index of ``n`` rows that may be candidates, held as the sorted rows that may not
+    (``excluded``: removed rows and the robot's recent window), so a query costs O(excluded), not O(n)."""
+
+    def __init__(self, n: int, excluded: np.ndarray):
+        self.n = n
+        self.excluded = np.asarray(excluded, np.int64)  # sorted, unique
+
+    @classmethod
+    def from_mask(cls, mask: np.ndarray) -> Allowed:
+        return cls(len(mask), np.flatnonzero(~np.asarray(mask, bool)))
+
+    @property
+    def count(self) -> int:
+        return self.n - len(self.excluded)
+
+    def any(self) -> bool:
+        return self.count > 0
+
+    def mask(self) -> np.ndarray:
+        """The (n,) boolean mask (O(n): for small maps and tests)."""
+        ok = np.ones(self.n, bool)
+        ok[self.excluded] = False
+        return ok
+
+    def contains(self, rows: np.ndarray) -> np.ndarray:
+        """Elementwise: may each of ``rows`` (0 <= row < n) be a candidate."""
+        rows = np.asarray(rows, np.int64)
+        ex = self.excluded
+        if len(ex) == 0:
+            return np.ones(rows.shape, bool)
+        pos = np.minimum(np.searchsorted(ex, rows), len(ex) - 1)
+        return ex[pos] != rows
+
+    def rows(self) -> np.ndarray:
+        """Every allowed row (O(n))."""
+        return np.flatnonzero(self.mask())
+
+    def without(self, rows) -> Allowed:
+        """These rows excluded as well."""
+        r = np.asarray(rows, np.int64).reshape(-1)
+        return Allowed(self.n, np.union1d(self.excluded, r[(r >= 0) & (r < self.n)]))
+
+
 class RetrievalIndex:
     """The channels of every stored keyframe plus per-row robot / rank (k-th stored frame of its robot) / seq,
     which the recent-window exclusion and the temporal filter use."""
@@ -317,6 +273,9 @@ class RetrievalIndex:
         self._robot_codes: dict[str, int] = {}
         self._by_rank: dict[int, array] = {}  # robot code -> its rows in rank order (int32)
         self._removed = np.zeros(1024, bool)
+        self._removed_rows: list[int] = []  # in removal order
+        self._removed_sorted = np.zeros(0, np.int64)
+        self._unordered: set[int] = set()  # robot codes whose seqs ever went down from one row to the next
 
     def __len__(self) -> int:
         return self.n
@@ -353,6 +312,8 @@ class RetrievalIndex:
             self._removed = np.concatenate([self._removed, np.zeros_like(self._removed)])
         ranks = self._by_rank.setdefault(code, array("i"))
         rank = len(ranks)
+        if rank and seq < self._seq[ranks[-1]]:
+            self._unordered.add(code)  # its recent window is then found by a pass over its rows
         self._robot[row], self._seq[row], self._rank[row] = code, seq, rank
         ranks.append(row)
         self.n += 1
@@ -360,7 +321,9 @@ class RetrievalIndex:
 
     def remove(self, row: int) -> None:
         """Never a candidate again (e.g. the stored frame was pruned); the row keeps its place in the index."""
-        self._removed[row] = True
+        if not self._removed[row]:
+            self._removed[row] = True
+            self._removed_rows.append(int(row))
 
     def robot_of(self, rows: np.ndarray) -> np.ndarray:
         return self._robot[rows]
@@ -391,107 +354,100 @@ class RetrievalIndex:
     def dense(self, name: str) -> DenseChannel | None:
         return self.gradient if name == "gradient" else self.hog if name == "hog" else None
 
-    def dense_top(self, name: str, vec: np.ndarray, allowed: np.ndarray, k: int) -> tuple[np.ndarray, float, float]:
+    def dense_top(self, name: str, vec: np.ndarray, allowed: Allowed | np.ndarray,
+                  k: int) -> tuple[np.ndarray, float, float]:
         """(top-k allowed rows, mean, standard deviation of the scores over the allowed rows) of one dense
         channel, as the fusion computes them (whatever its weight)."""
         ch = self.dense(name)
+        allowed = allowed if isinstance(allowed, Allowed) else Allowed.from_mask(allowed)
         if ch is None or self.n == 0 or not allowed.any():
             return np.zeros(0, np.int64), 0.0, 1.0
-        return self._dense(name, ch, np.asarray(vec, np.float32), allowed, k, int(self.n - allowed.sum()))
+        return self._dense(name, ch, np.asarray(vec, np.float32), allowed, k)
 
-    def allowed(self, robot_id: str | None, seq: int | None, window: int) -> np.ndarray:
-        """Mask (n,) of rows that may be revisit candidates: not the same robot's last ``window`` frames."""
-        ok = ~self._removed[: self.n]
+    def allowed(self, robot_id: str | None, seq: int | None, window: int) -> Allowed:
+        """The rows that may be revisit candidates: not removed, not the same robot's frames with a seq above
+        ``seq - window`` (its last ``window`` frames). O(window + removed rows), not O(n)."""
+        if len(self._removed_sorted) != len(self._removed_rows):
+            self._removed_sorted = np.sort(np.array(self._removed_rows, np.int64))
+        ex = self._removed_sorted
         if robot_id is not None and seq is not None and robot_id in self._robot_codes:
             code = self._robot_codes[robot_id]
-            ok &= ~((self._robot[: self.n] == code) & (self._seq[: self.n] > seq - window))
-        return ok
+            ranks = self._by_rank.get(code, array("i"))
+            lo = seq - window
+            if code in self._unordered:
+                rows = np.frombuffer(ranks, np.int32).astype(np.int64)
+                recent = rows[self._seq[rows] > lo]
+            else:  # seqs ascend with rank: the recent window is a tail of the robot's rows
+                seqs = self._seq
+                recent = np.array(ranks[bisect.bisect_right(ranks, lo, key=lambda r: seqs[r]):], np.int64)
+            if len(recent):
+                ex = np.union1d(ex, recent)
+        return Allowed(self.n, ex)
 
     @staticmethod
-    def _stats(s: np.ndarray, ok: np.ndarray, excluded: np.ndarray | None = None) -> tuple[float, float]:
-        """Mean and standard deviation of the scores of the allowed rows (sums, no copy of the allowed rows)."""
-        if excluded is None:
-            v = s[ok]
-            if len(v) < 2:
-                return 0.0, 1.0
-            return float(v.mean()), float(v.std()) + 1e-6
-        n = len(s) - len(excluded)
-        if n < 2:
-            return 0.0, 1.0
-        ex = s[excluded].astype(np.float64)
-        total = float(s.sum(dtype=np.float64)) - float(ex.sum())
-        sq = float(np.dot(s, s)) - float(np.dot(ex, ex))
-        mean = total / n
-        return mean, float(np.sqrt(max(sq / n - mean * mean, 0.0))) + 1e-6
-
-    @staticmethod
-    def _shared_stats(s: np.ndarray, allowed: np.ndarray) -> tuple[float, float]:
-        """Mean and standard deviation over the allowed rows that share a term with the query (score > 0)."""
-        v = s[allowed & (s > 0)]
+    def _stats(s: np.ndarray, ok: np.ndarray) -> tuple[float, float]:
+        """Mean and standard deviation of the scores of the allowed rows."""
+        v = s[ok]
         if len(v) < 2:
             return 0.0, 1.0
         return float(v.mean()), float(v.std()) + 1e-6
 
     @staticmethod
-    def _sparse_candidates(s: np.ndarray, allowed: np.ndarray, excluded: np.ndarray, n_allowed: int, k: int,
-                           shared: bool) -> tuple[np.ndarray, float, float]:
-        """The ``k`` allowed rows of highest score (all allowed rows when there are at most ``k``) and the mean /
-        standard deviation of the scores over the allowed rows (``shared``: over those that share a term with the
-        query). When the query's postings touched few rows only those are looked at (the others score 0, and a
-        row that shares no term is no candidate); otherwise the whole score vector is (the excluded rows' scores
-        are then set to -inf)."""
-        kk = min(k, n_allowed)
-        hit = np.flatnonzero(s)
-        if 8 * len(hit) < len(s):
-            hit = hit[allowed[hit]]
-            v = s[hit].astype(np.float64)
-            if kk == n_allowed:
-                top = np.flatnonzero(allowed)
-            elif len(hit) > kk:
-                top = hit[np.argpartition(-v, kk - 1)[:kk]]
-            else:
-                top = hit
-            if shared:
-                return top, *(RetrievalIndex._stats(v, np.ones(len(v), bool)))
-            total, sq = float(v.sum()), float(np.square(v).sum())
-        else:
-            if shared:
-                m, sd = RetrievalIndex._shared_stats(s, allowed)
-            else:
-                ex = s[excluded].astype(np.float64)
-                # float32 products summed without BLAS (no thread pool for one n-element dot)
-                total = float(s.sum(dtype=np.float64)) - float(ex.sum())
-                sq = float(np.einsum("i,i->", s, s)) - float(np.square(ex).sum())
-            s[excluded] = -np.inf
-            top = np.flatnonzero(allowed) if kk == n_allowed else np.argpartition(-s, kk - 1)[:kk]
-            if shared:
-                return top, m, sd
-        if n_allowed < 2:
-            return top, 0.0, 1.0
-        mean = total / n_allowed
-        return top, mean, float(np.sqrt(max(sq / n_allowed - mean * mean, 0.0))) + 1e-6
+    def _moments(count: int, total: float, sq: float) -> tuple[float, float]:
+        """Mean and standard deviation of ``count`` scores from their sum and sum of squares."""
+        if count < 2:
+            return 0.0, 1.0
+        mean = total / count
+        return mean, float(np.sqrt(max(sq / count - mean * mean, 0.0))) + 1e-6
 
-    def _stats_pool(self, valid: np.ndarray) -> np.ndarray:
-        """The rows whose dense scores estimate the channel's mean / deviation: all valid rows up to
+    def _sparse_candidates(self, ch: SparseChannel, terms: np.ndarray, allowed: Allowed, k: int,
+                           shared: bool) -> tuple[SparseHits, np.ndarray, float, float] | None:
+        """(the channel's scores, the ``k`` allowed rows of highest score, mean, standard deviation), None when
+        the query has no known term. The statistics are over the allowed rows (``shared``: over those that share
+        a term with the query); a row that shares no term is no candidate, except that every allowed row is one
+        when there are at most ``k``, and on a map so small that the query's terms touch 1/8 of the rows but
+        fewer than ``k`` allowed ones, the rest of the ``k`` are zero-score rows as ``np.argpartition`` picks
+        them (the behaviour of the whole-vector selection this replaces, kept for equal candidates)."""
+        kk = min(k, allowed.count)
+        hits = ch.search(terms, allowed.excluded, kk if kk < allowed.count else 0)
+        if hits is None:
+            return None
+        if kk == allowed.count:
+            top = allowed.rows()
+        elif 8 * hits.hits >= self.n and hits.count < kk:
+            s = hits.acc[: self.n].copy()
+            s[allowed.excluded] = -np.inf
+            top = np.argpartition(-s, kk - 1)[:kk]
+        else:
+            top = hits.top
+        if shared:
+            m, sd = self._moments(hits.count, hits.total, hits.sq)
+        else:
+            m, sd = self._moments(allowed.count, hits.total, hits.sq)
+        return hits, top, m, sd
+
+    def _stats_pool(self, ch: DenseChannel, allowed: Allowed) -> np.ndarray:
+        """The rows whose dense scores estimate the channel's mean / deviation: all valid allowed rows up to
         ``stats_sample``, else ``stats_sample`` of them drawn uniformly (without replacement up to 4x
-        ``stats_sample`` valid rows, beyond that with replacement: O(sample), not O(n))."""
-        n_valid = int(np.count_nonzero(valid))
-        if n_valid <= self.stats_sample:
-            return np.flatnonzero(valid)
+        ``stats_sample`` valid rows, beyond that with replacement: O(sample + excluded), not O(n))."""
+        valid = ch.valid
+        n_valid = int(np.count_nonzero(valid)) - int(np.count_nonzero(valid[allowed.excluded]))
         if n_valid <= 4 * self.stats_sample or 4 * n_valid < len(valid):
-            return self._rng.choice(np.flatnonzero(valid), self.stats_sample, replace=False)
+            rows = np.flatnonzero(valid)
+            rows = rows[allowed.contains(rows)]
+            return rows if n_valid <= self.stats_sample else self._rng.choice(rows, self.stats_sample, replace=False)
         pool = np.zeros(0, np.int64)
         while len(pool) < self.stats_sample:  # more than 1/4 of the rows are valid: a few rounds at most
             draw = self._rng.integers(0, len(valid), 2 * self.stats_sample)
-            pool = np.concatenate([pool, draw[valid[draw]]])
+            pool = np.concatenate([pool, draw[valid[draw] & allowed.contains(draw)]])
         return pool[: self.stats_sample]
 
-    def _dense(self, name: str, ch: DenseChannel, qv: np.ndarray, allowed: np.ndarray, k: int, n_ex: int):
+    def _dense(self, name: str, ch: DenseChannel, qv: np.ndarray, allowed: Allowed, k: int):
         """(top-k allowed rows, mean, std) of a dense channel: exact scores of every row below the channel's
         ``exact_limit``, else its HNSW graph and a sample of rows for the statistics."""
         full = ch.all_scores(qv)
-        valid = ch.valid & allowed
         if full is not None:
+            valid = ch.valid & allowed.mask()  # n <= exact_limit
             if not valid.any():
                 return np.zeros(0, np.int64), 0.0, 1.0
             m, sd = self._stats(full, valid)
@@ -499,48 +455,58 @@ class RetrievalIndex:
             kk = min(k, int(valid.sum()))
             return np.argpartition(-s, kk - 1)[:kk], m, sd
         extra = 4 if ch.centred else 1  # the graph ranks uncentred cosines: rerank a wider set
-        top, _ = ch.top(qv, extra * k + min(n_ex, 512))  # room for excluded rows
-        top = top[allowed[top]]
+        top, _ = ch.top(qv, extra * k + min(len(allowed.excluded), 512))  # room for excluded rows
+        top = top[allowed.contains(top)]
         if ch.centred and len(top):
             top = top[np.argsort(-ch.row_scores(qv, top), kind="stable")]
-        pool = self._stats_pool(valid)
+        pool = self._stats_pool(ch, allowed)
         m, sd = self._stats(ch.row_scores(qv, pool), np.ones(len(pool), bool))
         return top[:k], m, sd
 
-    def query(self, q: Query, allowed: np.ndarray, k: int = 20, extra_rows: np.ndarray | None = None,
+    def query(self, q: Query, allowed: Allowed | np.ndarray, k: int = 20, extra_rows: np.ndarray | None = None,
               weights: ChannelWeights | None = None) -> Retrieved:
         """Top ``k`` allowed rows of each channel, their union (+ ``extra_rows``) scored by every channel and
-        fused (``weights``: instead of the index's own). Channels the query lacks are left out of the fusion."""
+        fused (``weights``: instead of the index's own). Channels the query lacks are left out of the fusion.
+        ``allowed``: from ``allowed()`` (or an (n,) mask)."""
+        allowed = allowed if isinstance(allowed, Allowed) else Allowed.from_mask(allowed)
+        held: list[SparseHits] = []
+        try:
+            return self._query(q, allowed, k, extra_rows, weights or self.weights, held)
+        finally:
+            for hits in held:  # the channels' score buffers back, zeroed
+                hits.release()
+
+    def _query(self, q: Query, allowed: Allowed, k: int, extra_rows: np.ndarray | None, w: ChannelWeights,
+               held: list[SparseHits]) -> Retrieved:
         empty = Retrieved(np.zeros(0, np.int64), np.zeros(0, np.float32))
         if self.n == 0 or not allowed.any():
             return empty
-        w = weights or self.weights
-        excluded = np.flatnonzero(~allowed)
-        n_allowed = self.n - len(excluded)
-        per: dict[str, tuple[np.ndarray | None, float, float, float]] = {}  # name -> (all scores, mean, std, w)
+        per: dict[str, tuple[SparseHits | None, float, float, float]] = {}  # name -> (scores, mean, std, w)
         cand: list[np.ndarray] = []
         for name, ch, terms, weight in (("words", self.words, q.words, w.words),
                                         ("layout", self.layout, q.layout, w.layout)):
             if terms is None or weight <= 0:
                 continue
-            s = ch.scores(terms)
-            if s is None:
+            got = self._sparse_candidates(ch, terms, allowed, k, w.sparse_stats == "shared")
+            if got is None:
                 continue
-            top, m, sd = self._sparse_candidates(s, allowed, excluded, n_allowed, k, w.sparse_stats == "shared")
+            hits, top, m, sd = got
+            held.append(hits)
             cand.append(top)
-            per[name] = (s, m, sd, weight)
+            per[name] = (hits, m, sd, weight)
         dense = {"gradient": (self.gradient, q.gradient, w.gradient)}
         if self.hog is not None:
             dense["hog"] = (self.hog, q.hog, w.hog)
         for name, (ch, vec, weight) in dense.items():
             if vec is None or weight <= 0:
                 continue
-            top, m, sd = self._dense(name, ch, np.asarray(vec, np.float32), allowed, k, len(excluded))
+            top, m, sd = self._dense(name, ch, np.asarray(vec, np.float32), allowed, k)
             cand.append(top)
             per[name] = (None, m, sd, weight)
         if extra_rows is not None and len(extra_rows):
             er = np.asarray(extra_rows, np.int64)
-            cand.append(er[(er >= 0) & (er < self.n)][allowed[er[(er >= 0) & (er < self.n)]]])
+            er = er[(er >= 0) & (er < self.n)]
+            cand.append(er[allowed.contains(er)])
         if not cand or not per:
             return empty
         rows = np.unique(np.concatenate(cand))
@@ -549,13 +515,13 @@ class RetrievalIndex:
         fused = np.zeros(len(rows), np.float32)
         total = 0.0
         zs: dict[str, np.ndarray] = {}
-        for name, (s, m, sd, weight) in per.items():
-            if s is None:
+        for name, (hits, m, sd, weight) in per.items():
+            if hits is None:
                 ch, vec, _ = dense[name]
                 vals = ch.row_scores(np.asarray(vec, np.float32), rows)
                 z = np.where(ch.valid[rows], (vals - m) / sd, 0.0)
             else:
-                v = s[rows]
+                v = hits.acc[rows]
                 # sharing no term: no evidence
                 z = np.where(v > 0, (v - m) / sd, 0.0) if w.sparse_stats == "shared" else (v - m) / sd
             z = np.asarray(z, np.float32)

@@ -21,7 +21,7 @@ import numpy as np
 from .fuzzy_inference import SimilarityFIS
 from .place_recognition import FilterConfig, TemporalFilter, evidence
 from .retrieval_descriptor import FeatureConfig, FeatureExtractor, Features, layout_terms
-from .retrieval_index import ChannelWeights, Query, RetrievalIndex
+from .retrieval_index import Allowed, ChannelWeights, Query, RetrievalIndex
 from .semantic_descriptor import SemanticDescriptor
 from .sequence_matching import SequenceConfig, SequenceHistory, diagonal_offsets, diagonal_scores, window_ranks
 from .verification import GeometricVerifier, GeometryConfig, semantic_similarity
@@ -203,7 +203,7 @@ class RevisitDetector:
         return self._row_of.get(key)
 
     # ---- scoring: retrieve (shared state) -> verify (pure, no lock needed) -> decide (shared state)
-    def retrieve(self, vectors: KeyframeVectors, allowed: np.ndarray, extra_rows: np.ndarray | None = None,
+    def retrieve(self, vectors: KeyframeVectors, allowed: Allowed, extra_rows: np.ndarray | None = None,
                  verify_top: int | None = None, weights: ChannelWeights | None = None) -> Retrieval:
         """Fused retrieval candidates (``weights``: instead of the index's own) and, for the ``verify_top`` best,
         the stored keypoints the cache holds (the others are loaded by ``verify``). Reads the index and the
@@ -365,7 +365,7 @@ class RevisitDetector:
         """``rank`` in three steps like ``detect``: ``begin_rank`` / ``verify`` / ``finish_rank``."""
         allowed = self.index.allowed(None, None, 0)
         if exclude_key is not None and exclude_key in self._row_of:
-            allowed[self._row_of[exclude_key]] = False
+            allowed = allowed.without([self._row_of[exclude_key]])
         return self.retrieve(vectors, allowed, None, verify_top, self.config.lookup_weights)
 
     def finish_rank(self, r: Retrieval, k: int = 5) -> Detection:

@@ -133,7 +133,7 @@ def test_index_query_against_a_brute_force_fusion(n_terms):
     for i in range(300):
         idx.add("a" if i < 250 else "b", i, Query(docs[i], g[i], lay[i]))
     q = Query(docs[40][:n_terms], g[40], lay[40][:n_terms])
-    ok = idx.allowed("a", 249, window=20)
+    ok = idx.allowed("a", 249, window=20).mask()
     got = idx.query(q, ok, k=10)
     per, thr = {}, {}
     for name, ch, terms, wt in (("words", idx.words, q.words, 1.0), ("layout", idx.layout, q.layout, 0.5)):
@@ -162,7 +162,7 @@ def test_index_excludes_recent_window_of_same_robot_and_removed_rows():
         idx.add("a", i, Query(rng.integers(0, 50, 10), vecs[i]))
     for i in range(10):
         idx.add("b", i, Query(rng.integers(0, 50, 10), vecs[30 + i]))
-    ok = idx.allowed("a", 29, window=20)
+    ok = idx.allowed("a", 29, window=20).mask()
     assert ok[:10].all() and not ok[10:30].any() and ok[30:].all()
     got = idx.query(Query(None, vecs[25]), ok, k=5)
     assert 25 not in got.rows.tolist() and len(got.rows) >= 5

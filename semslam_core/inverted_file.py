@@ -1,0 +1,290 @@
+"""Inverted file of the sparse retrieval channels (visual words, ART layout terms; beyond the thesis): tf-idf scores
+of a query against every stored row, summed by a numba kernel over the postings of the query's own terms only.
+
+Per term, the rows that hold it and their tf weights in two growable C arrays (``array.array``: adding a row
+appends to its own terms' postings only, 8 bytes per posting, never a merge). A query hands the kernel the
+addresses of its terms' arrays (no gather of the postings into one array first: that copy cost more than the
+sums), the kernel adds them into a reused float32 buffer and takes the allowed rows' statistics and top k (a size-k
+heap) from the rows its postings touched (all rows when the postings outnumber them), so nothing of size n is
+allocated or sorted per query. The channel's lock keeps adds (which may reallocate a term's array) from running
+between a query's taking the addresses and its kernel, which holds the GIL.
+Checked against the scipy implementation it replaces (tests/revisit/reference_index.py).
+"""
+
+from __future__ import annotations
+
+import threading
+from array import array
+
+import numba
+import numpy as np
+from numba import types
+from numba.extending import intrinsic
+
+
+def _njit(signature=None):
+    def wrap(fn):
+        args = (signature,) if signature else ()
+        try:  # compiled at import (or on first use without a signature), cached beside this module
+            return numba.njit(*args, cache=True, boundscheck=False)(fn)
+        except RuntimeError:  # pragma: no cover (no writable cache location)
+            return numba.njit(*args, cache=False, boundscheck=False)(fn)
+
+    return wrap
+
+
+def _pointer(dtype):
+    """An intrinsic casting an address (int64) to a pointer to ``dtype`` (for ``numba.carray``)."""
+
+    @intrinsic
+    def cast(typingctx, addr):
+        sig = types.CPointer(dtype)(types.int64)
+
+        def codegen(context, builder, signature, args):
+            return builder.inttoptr(args[0], context.get_value_type(types.CPointer(dtype)))
+
+        return sig, codegen
+
+    return cast
+
+
+_int32_at = _pointer(types.int32)
+_float32_at = _pointer(types.float32)
+
+
+@_njit()
+def _heap_push(hv, hr, size, k, v, r):  # pragma: no cover (compiled)
+    """Keep the k best (score, then lowest row) in a min-heap whose root is the worst kept; returns its size."""
+    if size < k:
+        i = size
+        size += 1
+    elif v > hv[0] or (v == hv[0] and r < hr[0]):
+        i = 0  # replace the root, sift down
+        while True:
+            c = 2 * i + 1
+            if c >= size:
+                break
+            if c + 1 < size and (hv[c + 1] < hv[c] or (hv[c + 1] == hv[c] and hr[c + 1] > hr[c])):
+                c += 1
+            if hv[c] < v or (hv[c] == v and hr[c] > r):
+                hv[i], hr[i] = hv[c], hr[c]
+                i = c
+            else:
+                break
+        hv[i], hr[i] = v, r
+        return size
+    else:
+        return size
+    while i > 0:  # sift up the new leaf
+        p = (i - 1) // 2
+        if hv[p] > v or (hv[p] == v and hr[p] < r):
+            hv[i], hr[i] = hv[p], hr[p]
+            i = p
+        else:
+            break
+    hv[i], hr[i] = v, r
+    return size
+
+
+@_njit("void(int64[::1], int64[::1], int64[::1], float32[::1], float32[::1], int64, int32[::1], int64[::1], "
+       "int64, int64[::1], float64[::1])")
+def _search(rows_at, tf_at, df, qv, acc, n, touched, excluded, k, top, out):  # pragma: no cover (compiled)
+    """acc[d] = sum_t qv_t tf_d(t) over the query's terms, term t's ``df[t]`` postings at the addresses
+    ``rows_at[t]`` / ``tf_at[t]`` (float32, in term order: the scipy product's sums),
+    then the excluded rows zeroed; over the allowed rows with a score: count, sum, sum of squares (float64) and
+    the top ``k`` rows into ``top``. ``touched`` (len >= the postings, or len 0: scan all n rows instead) collects
+    the rows the postings reached. out = [touched count or -1, allowed scored rows, excluded scored rows, kept,
+    sum, sum of squares]."""
+    track = touched.shape[0] > 0
+    m = 0
+    for j in range(qv.shape[0]):
+        q = qv[j]
+        p_rows = numba.carray(_int32_at(rows_at[j]), (df[j],))
+        p_tf = numba.carray(_float32_at(tf_at[j]), (df[j],))
+        if track:
+            for i in range(df[j]):
+                p = p_tf[i] * q
+                if p > 0:  # (a zero product would leave the row unscored: no second entry in ``touched``)
+                    r = p_rows[i]
+                    if acc[r] == 0:
+                        touched[m] = r
+                        m += 1
+                    acc[r] += p
+        else:
+            for i in range(df[j]):
+                acc[p_rows[i]] += p_tf[i] * q
+    hit_ex = 0
+    for i in range(excluded.shape[0]):
+        r = excluded[i]
+        if acc[r] > 0:
+            hit_ex += 1
+            acc[r] = 0
+    hv = np.empty(max(k, 1), np.float32)
+    size = 0
+    count = 0
+    total = 0.0
+    sq = 0.0
+    for i in range(m if track else n):
+        r = touched[i] if track else i
+        v = acc[r]
+        if v > 0:
+            count += 1
+            total += v
+            sq += np.float64(v) * v
+            if size < k or v > hv[0] or (v == hv[0] and r < top[0]):
+                size = _heap_push(hv, top, size, k, v, r)
+    out[0] = m if track else -1
+    out[1] = count
+    out[2] = hit_ex
+    out[3] = size
+    out[4] = total
+    out[5] = sq
+
+
+class SparseChannel:
+    """tf-idf inverted file. Score of row d for query q: ``sum_t tf_q(t) idf(t)^2 tf_d(t) / ||tf_q idf||``, with
+    ``tf_d`` the L2-normalised term counts of d and ``idf(t) = log(N / df(t))`` at query time; terms in more than
+    ``max_df`` of the rows are stop words (skipped by queries once the channel holds 200 rows)."""
+
+    def __init__(self, max_df: float = 0.05):
+        self.max_df = max_df  # terms in more than this share of the rows are stop words: skipped by queries
+        self.n = 0
+        self._rows: list[array] = []  # term -> rows holding it (int32, ascending)
+        self._tf: list[array] = []  # term -> tf_d(t) of each of those rows (float32)
+        self._df = np.zeros(0, np.int64)
+        self._buffers: list[np.ndarray] = []  # free score buffers (float32, zero)
+        self._lock = threading.Lock()  # adds vs a query's array addresses
+
+    @staticmethod
+    def _weights(terms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(unique terms, L2-normalised counts as float32) of a bag of terms (negative ids ignored)."""
+        t = np.asarray(terms, np.int64)
+        t = t[t >= 0]
+        if len(t) == 0:
+            return t, np.zeros(0, np.float32)
+        u, c = np.unique(t, return_counts=True)
+        w = c.astype(np.float32)
+        return u, w / np.float32(np.linalg.norm(w))
+
+    def _grow(self, top_term: int) -> None:
+        if top_term > len(self._df):
+            new = max(top_term, 2 * len(self._df)) - len(self._df)
+            self._df = np.concatenate([self._df, np.zeros(new, np.int64)])
+            self._rows.extend(array("i") for _ in range(new))
+            self._tf.extend(array("f") for _ in range(new))
+
+    def add(self, terms: np.ndarray) -> int:
+        u, w = self._weights(terms)
+        with self._lock:
+            return self._add(u, w)
+
+    def _add(self, u: np.ndarray, w: np.ndarray) -> int:
+        row = self.n
+        if len(u):
+            self._grow(int(u[-1]) + 1)
+            self._df[u] += 1
+        rows, tf = self._rows, self._tf
+        for t, wt in zip(u.tolist(), w.tolist(), strict=True):  # this row's terms, not the stored rows
+            rows[t].append(row)
+            tf[t].append(wt)
+        self.n += 1
+        return row
+
+    def bulk_add(self, rows_terms: list[np.ndarray]) -> None:
+        """Add many rows at once (rebuilding the index from stored vectors): postings sorted by term in one go."""
+        tfs = [self._weights(t) for t in rows_terms]
+        with self._lock:
+            self._bulk_add(tfs)
+
+    def _bulk_add(self, tfs: list[tuple[np.ndarray, np.ndarray]]) -> None:
+        lengths = np.array([len(u) for u, _ in tfs], np.int64)
+        if lengths.sum():
+            terms = np.concatenate([u for u, _ in tfs])
+            weights = np.concatenate([w for _, w in tfs])
+            rows = np.repeat(np.arange(self.n, self.n + len(tfs), dtype=np.int32), lengths)
+            self._grow(int(terms.max()) + 1)
+            order = np.argsort(terms, kind="stable")  # stable: rows stay ascending within a term
+            terms, rows, weights = terms[order], rows[order], weights[order]
+            starts = np.flatnonzero(np.r_[True, terms[1:] != terms[:-1]])
+            ends = np.r_[starts[1:], len(terms)]
+            for s0, e0 in zip(starts.tolist(), ends.tolist(), strict=True):  # one step per distinct term
+                t = int(terms[s0])
+                self._rows[t].frombytes(rows[s0:e0].tobytes())
+                self._tf[t].frombytes(weights[s0:e0].tobytes())
+                self._df[t] += e0 - s0
+        self.n += len(tfs)
+
+    def _query_weights(self, terms: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """(query terms that are no stop word, their ``tf_q idf^2 / ||tf_q idf||``), None without a known term."""
+        u, w = self._weights(terms)
+        if len(u) == 0 or self.n == 0:
+            return None
+        known = u < len(self._df)
+        u, w = u[known], w[known]
+        df = self._df[u]
+        keep = (df > 0) & ((df <= self.max_df * self.n) | (self.n < 200))
+        u, w, df = u[keep], w[keep], df[keep]
+        if len(u) == 0:
+            return None
+        idf = np.log(self.n / df).astype(np.float32)
+        qw = w * idf
+        qn = float(np.linalg.norm(qw))
+        qv = (qw * idf) / np.float32(qn) if qn > 0.0 else np.zeros(len(u), np.float32)
+        nz = qv > 0  # a term in every row (idf 0) adds nothing
+        return u[nz], qv[nz]
+
+    def search(self, terms: np.ndarray, excluded: np.ndarray, k: int) -> SparseHits | None:
+        """The query's scores (``None`` when it has no known term) with the statistics and top ``k`` (0: none)
+        of the rows not in ``excluded`` (sorted rows) that share a term with it. ``release()`` the result."""
+        qw = self._query_weights(terms)
+        if qw is None:
+            return None
+        u, qv = qw
+        acc = self._buffers.pop() if self._buffers else np.zeros(0, np.float32)
+        if len(acc) < self.n:
+            acc = np.zeros(max(1024, self.n + self.n // 4), np.float32)
+        df = self._df[u]
+        postings = int(df.sum())
+        touched = np.empty(postings if 2 * postings < self.n else 0, np.int32)
+        top = np.empty(max(k, 1), np.int64)
+        out = np.zeros(6, np.float64)
+        ts = u.tolist()
+        excluded = np.ascontiguousarray(excluded, np.int64)
+        with self._lock:
+            rows_at = np.array([self._rows[t].buffer_info()[0] for t in ts], np.int64)
+            tf_at = np.array([self._tf[t].buffer_info()[0] for t in ts], np.int64)
+            _search(rows_at, tf_at, df, qv, acc, self.n, touched, excluded, int(k), top, out)
+        m = int(out[0])
+        return SparseHits(self, acc, touched[:m] if m >= 0 else None, self.n, int(out[1]), int(out[2]),
+                          float(out[4]), float(out[5]), top[: int(out[3])])
+
+    def scores(self, terms: np.ndarray) -> np.ndarray | None:
+        """Similarity of the query to every stored row (n,), ``None`` when the query has no known term."""
+        hits = self.search(terms, np.zeros(0, np.int64), 0)
+        if hits is None:
+            return None
+        s = hits.acc[: self.n].copy()
+        hits.release()
+        return s
+
+
+class SparseHits:
+    """One sparse query's scores (``acc``, a borrowed buffer: excluded rows zeroed) and the kernel's figures."""
+
+    def __init__(self, ch: SparseChannel, acc: np.ndarray, touched: np.ndarray | None, n: int, count: int,
+                 hit_excluded: int, total: float, sq: float, top: np.ndarray):
+        self._ch, self.acc, self._touched, self.n = ch, acc, touched, n
+        self.count = count  # allowed rows with a score > 0
+        self.hits = count + hit_excluded  # rows with a score > 0, excluded ones included
+        self.total, self.sq, self.top = total, sq, top
+
+    def release(self) -> None:
+        """Zero the buffer where it was written and hand it back to the channel."""
+        if self.acc is None:
+            return
+        if self._touched is None:
+            self.acc[: self.n] = 0.0
+        else:
+            self.acc[self._touched] = 0.0
+        self._ch._buffers.append(self.acc)
+        self.acc = None
