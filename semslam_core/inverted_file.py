@@ -124,15 +124,49 @@ def _search(rows_at, tf_at, df, qv, acc, n, touched, excluded, k, top, out):  # 
     count = 0
     total = 0.0
     sq = 0.0
-    for i in range(m if track else n):
-        r = touched[i] if track else i
-        v = acc[r]
-        if v > 0:
-            count += 1
+    if track:
+        for i in range(m):
+            r = touched[i]
+            v = acc[r]
+            if v > 0:
+                count += 1
+                total += v
+                sq += np.float64(v) * v
+                if size < k or v > hv[0] or (v == hv[0] and r < top[0]):
+                    size = _heap_push(hv, top, size, k, v, r)
+    else:  # every row: sums in four independent chains (unscored rows add 0), rows ascending (a tie never wins)
+        t1 = t2 = t3 = s1 = s2 = s3 = 0.0
+        c1 = c2 = c3 = 0
+        stop = n - n % 4
+        for i in range(0, stop, 4):
+            v0, v1, v2, v3 = acc[i], acc[i + 1], acc[i + 2], acc[i + 3]
+            total += v0
+            t1 += v1
+            t2 += v2
+            t3 += v3
+            sq += np.float64(v0) * v0
+            s1 += np.float64(v1) * v1
+            s2 += np.float64(v2) * v2
+            s3 += np.float64(v3) * v3
+            count += v0 > 0
+            c1 += v1 > 0
+            c2 += v2 > 0
+            c3 += v3 > 0
+            if k > 0 and max(max(v0, v1), max(v2, v3)) > (hv[0] if size == k else 0):
+                for r in range(i, i + 4):
+                    v = acc[r]
+                    if v > 0 and (size < k or v > hv[0]):
+                        size = _heap_push(hv, top, size, k, v, r)
+        for r in range(stop, n):
+            v = acc[r]
             total += v
             sq += np.float64(v) * v
-            if size < k or v > hv[0] or (v == hv[0] and r < top[0]):
+            count += v > 0
+            if v > 0 and k > 0 and (size < k or v > hv[0]):
                 size = _heap_push(hv, top, size, k, v, r)
+        total += t1 + t2 + t3
+        sq += s1 + s2 + s3
+        count += c1 + c2 + c3
     out[0] = m if track else -1
     out[1] = count
     out[2] = hit_ex
