@@ -230,29 +230,32 @@ def synthetic(size: tuple[int, int], frames: int, n: int, seed: int) -> None:
         det.restore([SYNTHETIC_ROBOT] * n, list(range(n)), list(range(-1, -n - 1, -1)), rows)
         print(f"synthetic: {n} keyframes added to the index in {time.perf_counter() - t:.0f} s")
         rng = np.random.default_rng(seed)
-        q_ms = []
+        q_ms, q_cpu = [], []
         for _ in range(200):  # the index query alone at this size (as Mapper.lookup runs it)
             q = rows[int(rng.integers(0, n))]
-            t = time.perf_counter()
+            c, t = time.thread_time(), time.perf_counter()
             det.index.query(q, det.index.allowed("r1", 0, det.config.recent_window), k=det.config.retrieve_k)
             q_ms.append((time.perf_counter() - t) * 1e3)
+            q_cpu.append((time.thread_time() - c) * 1e3)
         del rows
-        a, b = [], []
+        a, b, ca, cb = [], [], [], []
         for i, jpg in enumerate(jpegs):  # alternate so that machine load hits both alike
-            for mapper, acc in ((empty, a), (big, b)):
-                t = time.perf_counter()
+            for mapper, acc, cpu in ((empty, a, ca), (big, b, cb)):
+                c, t = time.thread_time(), time.perf_counter()
                 mapper.process_frame("r1", decode(jpg), i, float(i))
                 acc.append((time.perf_counter() - t) * 1e3)
+                cpu.append((time.thread_time() - c) * 1e3)
         for m, s in ((empty, s0), (big, s1)):
             m.close()
             s.close()
     skip = min(50, len(a) // 4)
     ma, mb = float(np.median(a[skip:])), float(np.median(b[skip:]))
     print(f"synthetic: {w}x{h} median ms per frame: empty map {ma:.2f}, +{n} keyframes {mb:.2f}: adds "
-          f"{mb - ma:.2f} ms (goal <= 2 ms: {_met(mb - ma <= 2)})")
+          f"{mb - ma:.2f} ms (goal <= 2 ms: {_met(mb - ma <= 2)}); thread CPU {np.median(ca[skip:]):.2f} / "
+          f"{np.median(cb[skip:]):.2f} ms: adds {np.median(cb[skip:]) - np.median(ca[skip:]):.2f} ms")
     p99 = _pct(q_ms, 99)
     print(f"synthetic: retrieval index query at {n} keyframes p50 {_pct(q_ms, 50):.2f} p99 {p99:.2f} ms "
-          f"(goal p99 <= 5 ms: {_met(p99 <= 5)})")
+          f"(goal p99 <= 5 ms: {_met(p99 <= 5)}); thread CPU p50 {_pct(q_cpu, 50):.2f} p99 {_pct(q_cpu, 99):.2f} ms")
 
 
 def threads(size: tuple[int, int], frames: int, seed: int) -> None:
