@@ -4,13 +4,13 @@ vectors), never a Python loop over stored places.
 
 Rows are positions 0..n-1 in insertion order; the caller maps rows to frame ids. Each channel scores the query
 against every stored row (sparse: through the inverted file, touching only the postings of the query's terms;
-dense: exact faiss flat index up to ``exact_limit`` rows, a faiss HNSW graph beyond). The rows that may be
-candidates (``Allowed``) are held as the few that may not (removed rows, the robot's recent window), so a query
-makes no pass over n-length masks. Channels are fused by z-scores against
-the distribution of the query's similarities over the stored rows (RTAB-Map's likelihood normalisation), so
-the fusion needs no per-dataset scale: ``fused = sum_c w_c * z_c`` over the channels present in the query (a
-weighted sum: measured better than the mean on both benchmark sets, because a channel that carries nothing on a
-dataset then does not halve the others).
+dense: every row exactly up to ``exact_limit`` rows, a faiss HNSW graph beyond; semslam_core.dense_channel).
+The rows that may be candidates (``Allowed``) are held as the few that may not (removed rows, the robot's recent
+window), so a query makes no pass over n-length masks. Channels are fused by z-scores against the distribution of
+the query's similarities over the stored rows (RTAB-Map's likelihood normalisation), so the fusion needs no
+per-dataset scale: ``fused = sum_c w_c * z_c`` over the channels present in the query (a weighted sum: measured
+better than the mean on both benchmark sets, because a channel that carries nothing on a dataset then does not
+halve the others).
 
 A sparse channel's scores are zero-inflated (most rows share no term with the query), so z-scores against all rows
 made a handful of chance word matches look like 8-sigma evidence (nordland summer -> winter: visual words right
@@ -27,157 +27,12 @@ import bisect
 from array import array
 from dataclasses import dataclass, field
 
-import faiss
 import numpy as np
 
+from .dense_channel import DenseChannel
 from .inverted_file import SparseChannel, SparseHits
 
 __all__ = ["Allowed", "ChannelWeights", "DenseChannel", "Query", "RetrievalIndex", "Retrieved", "SparseChannel"]
-
-
-class DenseChannel:
-    """Unit vectors; rows without a vector are zero. Exact numpy inner products up to ``exact_limit`` rows,
-    then a faiss HNSW graph (inner product) over the rows, kept up to date incrementally."""
-
-    def __init__(self, dim: int, exact_limit: int = 8192, hnsw_m: int = 16, ef_search: int = 96,
-                 centred: bool = False):
-        self.dim = dim
-        self.centred = centred  # scores are cosines of (x - mean) and (q - mean), mean over the valid rows
-        self._sum = np.zeros(dim, np.float64)
-        self._count = 0
-        self.exact_limit = exact_limit
-        self.hnsw_m = hnsw_m
-        self.ef_search = ef_search
-        self.n = 0
-        self._x = np.zeros((1024, dim), np.float32)
-        self._valid = np.zeros(1024, bool)
-        self._hnsw: faiss.IndexHNSWFlat | None = None
-        self._hnsw_rows = 0
-        self._flat: faiss.IndexFlatIP | None = None
-        self._flat_rows = 0
-
-    @property
-    def matrix(self) -> np.ndarray:
-        return self._x[: self.n]
-
-    @property
-    def valid(self) -> np.ndarray:
-        return self._valid[: self.n]
-
-    def add(self, v: np.ndarray | None) -> int:
-        if self.n == len(self._x):
-            self._grow(2 * len(self._x))
-        self._x[self.n] = 0.0
-        if v is not None:
-            v = np.asarray(v, np.float32).reshape(-1)
-            if v.shape[0] != self.dim:
-                raise ValueError(f"dense vector has {v.shape[0]} values, channel dim is {self.dim}")
-            self._x[self.n] = v
-            self._valid[self.n] = True
-            self._sum += v
-            self._count += 1
-        row = self.n
-        self.n += 1
-        if self._hnsw is not None or self.n > self.exact_limit:
-            self._sync_hnsw()
-        return row
-
-    def bulk_add(self, vectors: list[np.ndarray | None]) -> None:
-        """Many rows at once (restore): one copy, one HNSW insertion batch."""
-        need = self.n + len(vectors)
-        if need > len(self._x):
-            self._grow(max(need, 2 * len(self._x)))
-        self._x[self.n : need] = 0.0
-        for i, v in enumerate(vectors):
-            if v is not None:
-                self._x[self.n + i] = np.asarray(v, np.float32).reshape(self.dim)
-                self._valid[self.n + i] = True
-        self._sum += self._x[self.n : need].sum(axis=0, dtype=np.float64)
-        self._count += int(self._valid[self.n : need].sum())
-        self.n = need
-        if self._hnsw is not None or self.n > self.exact_limit:
-            self._sync_hnsw()
-
-    def _grow(self, cap: int) -> None:
-        """Room for ``cap`` rows: the new rows are left unwritten (np.empty: pages become resident as rows are
-        added, not all at once), every row is written (zero or the vector) when it is added."""
-        x = np.empty((cap, self.dim), np.float32)
-        x[: self.n] = self._x[: self.n]
-        valid = np.zeros(cap, bool)
-        valid[: self.n] = self._valid[: self.n]
-        self._x, self._valid = x, valid
-
-    def _sync_hnsw(self) -> None:
-        if self._hnsw is None:
-            self._flat = None  # the graph takes over
-            self._hnsw = faiss.IndexHNSWFlat(self.dim, self.hnsw_m, faiss.METRIC_INNER_PRODUCT)
-            self._hnsw.hnsw.efSearch = self.ef_search
-        if self._hnsw_rows < self.n:
-            self._hnsw.add(self._x[self._hnsw_rows : self.n])
-            self._hnsw_rows = self.n
-
-    @property
-    def mean(self) -> np.ndarray | None:
-        return (self._sum / self._count).astype(np.float32) if self.centred and self._count > 1 else None
-
-    def row_scores(self, q: np.ndarray, rows: np.ndarray) -> np.ndarray:
-        mu = self.mean
-        if mu is None:
-            return self._x[rows] @ q
-        return self._centred(q, self._x[rows], mu)
-
-    @staticmethod
-    def _centred(q: np.ndarray, x: np.ndarray, mu: np.ndarray) -> np.ndarray:
-        """cos(x - mu, q - mu) for unit rows x, from x @ [q, mu] (one pass over the rows, no centred copy)."""
-        xq_xm = x @ np.stack([q, mu], axis=1)
-        mm = float(mu @ mu)
-        num = xq_xm[:, 0] - float(q @ mu) - xq_xm[:, 1] + mm
-        xn = np.sqrt(np.maximum(1.0 - 2.0 * xq_xm[:, 1] + mm, 1e-12))
-        qn = float(np.linalg.norm(q - mu)) + 1e-9
-        return (num / (xn * qn)).astype(np.float32)
-
-    def scores_many(self, qs: np.ndarray, rows: np.ndarray) -> np.ndarray:
-        """(len(qs), len(rows)) scores of several query vectors against some rows (centred like ``row_scores``),
-        one matrix product; rows without a vector: NaN."""
-        x = self._x[rows]
-        qs = np.asarray(qs, np.float32).reshape(-1, self.dim)
-        mu = self.mean
-        # BLAS matrix products, 0.25 vs 0.93 ms for einsum at 260 rows x 12 vectors x 1620 on one thread; they need
-        # BLAS' own thread pool at one thread (its pool made such products 20-50x slower on the loaded 2-core
-        # machine): the CLI and daemon set it (service.cli.limit_native_threads)
-        if mu is None:
-            s = (x @ qs.T).T
-        else:
-            xq = x @ np.concatenate([qs, mu[None, :]]).T  # (rows, len(qs) + 1)
-            mm = float(mu @ mu)
-            num = xq[:, :-1].T - (qs @ mu)[:, None] - xq[:, -1][None, :] + mm
-            xn = np.sqrt(np.maximum(1.0 - 2.0 * xq[:, -1] + mm, 1e-12))
-            qn = np.linalg.norm(qs - mu[None, :], axis=1) + 1e-9
-            s = num / (qn[:, None] * xn[None, :])
-        return np.where(self._valid[rows][None, :], s, np.nan)
-
-    def all_scores(self, q: np.ndarray) -> np.ndarray | None:
-        """Scores of every row (invalid rows: -inf) when the channel is exact (below ``exact_limit``), else None."""
-        if self._hnsw is not None or self.n > self.exact_limit:
-            return None
-        s = self.row_scores(q, slice(0, self.n))
-        s[~self._valid[: self.n]] = -np.inf
-        return s
-
-    def top(self, q: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray | None]:
-        """(top-k rows, None): exact (faiss flat inner product, one thread) below ``exact_limit`` rows, HNSW
-        above. Callers estimate score statistics from a sample of rows (``row_scores``)."""
-        if self._hnsw is None:
-            if self._flat is None:
-                self._flat = faiss.IndexFlatIP(self.dim)
-            if self._flat_rows < self.n:
-                self._flat.add(self._x[self._flat_rows : self.n])
-                self._flat_rows = self.n
-            _, idx = self._flat.search(q[None, :], min(k, self.n))
-        else:
-            _, idx = self._hnsw.search(q[None, :], min(k, self.n))
-        idx = idx[0]
-        return idx[idx >= 0].astype(np.int64), None
 
 
 @dataclass
@@ -258,12 +113,13 @@ class RetrievalIndex:
     SPARSE = ("words", "layout")
 
     def __init__(self, gradient_dim: int, weights: ChannelWeights | None = None, exact_limit: int = 8192,
-                 stats_sample: int = 1024, seed: int = 0, hog_dim: int | None = None):
+                 stats_sample: int = 1024, seed: int = 0, hog_dim: int | None = None, dense_storage: str = "float32"):
         self.weights = weights or ChannelWeights()
         self.words = SparseChannel()
         self.layout = SparseChannel()
-        self.gradient = DenseChannel(gradient_dim, exact_limit=exact_limit)
-        self.hog = DenseChannel(hog_dim, exact_limit=exact_limit, centred=True) if hog_dim else None
+        self.gradient = DenseChannel(gradient_dim, exact_limit=exact_limit, storage=dense_storage)
+        self.hog = (DenseChannel(hog_dim, exact_limit=exact_limit, centred=True, storage=dense_storage)
+                    if hog_dim else None)
         self.stats_sample = stats_sample
         self._rng = np.random.default_rng(seed)
         self.n = 0

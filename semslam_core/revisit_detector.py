@@ -66,6 +66,7 @@ class RevisitConfig:
     semantic_weight: float = 0.0  # evidence from the FIS similarity: w * max(s - 5, 0) / 3.31
     cache_size: int = 512  # keyframes whose keypoints / descriptors stay in memory (~15 KB each; misses: loader)
     exact_limit: int = 8192  # dense channel: exact up to this many rows, then HNSW
+    dense_storage: str = "int16"  # dense channels' rows: float32, int16 or int8 codes (semslam_core.dense_channel)
     # a frame whose gradient grid matches the robot's previous frame above this cosine adds no evidence (the robot
     # stands still: rehearsal, as RTAB-Map merges such frames); > 1 disables
     stationary_similarity: float = 0.98
@@ -134,7 +135,8 @@ class RevisitDetector:
         self.vocabulary = vocabulary or VisualVocabulary(c.new_word_distance, c.max_words)
         cells = c.features.gradient_cells
         self.index = RetrievalIndex(cells[0] * cells[1] * c.features.gradient_bins, c.weights,
-                                    exact_limit=c.exact_limit, hog_dim=c.features.hog_dim)
+                                    exact_limit=c.exact_limit, hog_dim=c.features.hog_dim,
+                                    dense_storage=c.dense_storage)
         self.verifier = GeometricVerifier(c.geometry)
         self.fis = fis or SimilarityFIS()
         self.loader = loader

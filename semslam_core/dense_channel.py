@@ -1,0 +1,259 @@
+"""The retrieval index's dense channels (semslam_core.retrieval_index): unit vectors scored by inner products,
+exactly (every row) up to ``exact_limit`` rows, by a faiss HNSW graph beyond.
+
+Compact rows (issue 16, memory): the rows may be kept as 16-bit (or 8-bit) integer codes with one float32 scale
+per row, ``x ~ codes * scale``, ``scale = max|x| / qmax``; inner products with float32 query vectors are computed
+from the codes by one numba kernel (no float32 copy of the rows). The rounding error of a component is at most
+``scale / 2``, for an int16 row ``max|x| / 65534``: cosines move by ~1e-5 (the tests bound it) for 2 bytes saved
+per value (the hog channel's 1620 values: 3.2 KB per keyframe); no benchmark figure moved (docs/revisits.md).
+The kernel releases the GIL and is compiled once at import (cached beside this module, as semslam_core.hamming).
+"""
+
+from __future__ import annotations
+
+import faiss
+import numba
+import numpy as np
+
+STORAGE = {"float32": np.float32, "int16": np.int16, "int8": np.int8}
+QMAX = {"int16": 32767.0, "int8": 127.0}
+
+
+def encode(x: np.ndarray, storage: str) -> tuple[np.ndarray, np.ndarray]:
+    """(codes (n, d) of ``storage``'s dtype, scales (n,) float32) of float rows ``x`` (n, d); zero rows: scale 0."""
+    x = np.asarray(x, np.float32)
+    x = x.reshape(1, -1) if x.ndim == 1 else x
+    peak = np.abs(x).max(axis=1) if x.shape[1] else np.zeros(len(x), np.float32)
+    scale = (peak / np.float32(QMAX[storage])).astype(np.float32)
+    safe = np.where(scale > 0, scale, np.float32(1.0))
+    codes = np.rint(x / safe[:, None]).astype(STORAGE[storage])
+    return codes, scale
+
+
+def decode(codes: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """float32 rows of ``encode``'s codes."""
+    return codes.astype(np.float32) * scale[:, None]
+
+
+def _products_py(codes, scale, rows, qs, out):  # pragma: no cover (compiled)
+    """``out[i, j] = (codes[rows[i]] * scale[rows[i]]) . qs[j]`` in float32 (the inner loop LLVM vectorises)."""
+    d = codes.shape[1]
+    m = qs.shape[0]
+    for i in range(rows.shape[0]):
+        r = rows[i]
+        c = codes[r]
+        for j in range(m):
+            q = qs[j]
+            acc = np.float32(0.0)
+            for k in range(d):
+                acc += np.float32(c[k]) * q[k]
+            out[i, j] = acc * scale[r]
+
+
+_SIGNATURES = [f"void({t}[:, ::1], float32[::1], int64[::1], float32[:, ::1], float32[:, ::1])"
+               for t in ("int16", "int8")]
+try:  # compiled now, or loaded from numba's cache beside this module / in the user's cache folder
+    _products_kernel = numba.njit(_SIGNATURES, nogil=True, cache=True, fastmath=True,
+                                  boundscheck=False)(_products_py)
+except RuntimeError:  # no writable cache location: compile in memory
+    _products_kernel = numba.njit(_SIGNATURES, nogil=True, cache=False, fastmath=True,
+                                  boundscheck=False)(_products_py)
+
+
+def products(codes: np.ndarray, scale: np.ndarray, rows: np.ndarray, qs: np.ndarray) -> np.ndarray:
+    """(len(rows), len(qs)) float32 inner products of the coded rows ``rows`` with the float query rows ``qs``."""
+    rows = np.ascontiguousarray(rows, np.int64)
+    qs = np.ascontiguousarray(np.asarray(qs, np.float32).reshape(-1, codes.shape[1]))
+    out = np.empty((len(rows), len(qs)), np.float32)
+    if len(rows) and len(qs):
+        _products_kernel(codes, scale, rows, qs, out)
+    return out
+
+
+class DenseChannel:
+    """Unit vectors; rows without a vector are zero. Exact inner products of every row up to ``exact_limit``
+    rows, then a faiss HNSW graph (inner product) over the rows, kept up to date incrementally. ``storage``: the
+    rows as float32, or as int16 / int8 codes with a float32 scale per row (``encode``: 2x / 4x
+    fewer bytes per keyframe, scores from the codes by a numba kernel; the HNSW graph holds its own float32
+    copy)."""
+
+    def __init__(self, dim: int, exact_limit: int = 8192, hnsw_m: int = 16, ef_search: int = 96,
+                 centred: bool = False, storage: str = "float32"):
+        if storage not in STORAGE:
+            raise ValueError(f"dense storage {storage!r}: one of {sorted(STORAGE)}")
+        self.dim = dim
+        self.storage = storage
+        self.centred = centred  # scores are cosines of (x - mean) and (q - mean), mean over the valid rows
+        self._sum = np.zeros(dim, np.float64)
+        self._count = 0
+        self.exact_limit = exact_limit
+        self.hnsw_m = hnsw_m
+        self.ef_search = ef_search
+        self.n = 0
+        self._x = np.zeros((1024, dim), STORAGE[storage])
+        self._scale = np.zeros(1024 if storage != "float32" else 0, np.float32)
+        self._valid = np.zeros(1024, bool)
+        self._hnsw: faiss.IndexHNSWFlat | None = None
+        self._hnsw_rows = 0
+
+    @property
+    def matrix(self) -> np.ndarray:
+        """The stored rows as float32 (decoded: a copy unless the storage is float32)."""
+        return self._rows_f32(0, self.n)
+
+    @property
+    def valid(self) -> np.ndarray:
+        return self._valid[: self.n]
+
+    def nbytes(self) -> int:
+        """Bytes of the rows held (capacity included; the HNSW graph not)."""
+        return self._x.nbytes + self._scale.nbytes + self._valid.nbytes
+
+    def _rows_f32(self, a: int, b: int) -> np.ndarray:
+        if self.storage == "float32":
+            return self._x[a:b]
+        return decode(self._x[a:b], self._scale[a:b])
+
+    def _put(self, row: int, v: np.ndarray) -> None:
+        if self.storage == "float32":
+            self._x[row] = v
+        else:
+            codes, scale = encode(v, self.storage)
+            self._x[row], self._scale[row] = codes[0], scale[0]
+
+    def _check(self, v) -> np.ndarray:
+        v = np.asarray(v, np.float32).reshape(-1)
+        if v.shape[0] != self.dim:
+            raise ValueError(f"dense vector has {v.shape[0]} values, channel dim is {self.dim}")
+        return v
+
+    def add(self, v: np.ndarray | None) -> int:
+        if self.n == len(self._x):
+            self._grow(2 * len(self._x))
+        self._x[self.n] = 0
+        if v is not None:
+            v = self._check(v)
+            self._put(self.n, v)
+            self._valid[self.n] = True
+            self._sum += v
+            self._count += 1
+        row = self.n
+        self.n += 1
+        if self._hnsw is not None or self.n > self.exact_limit:
+            self._sync_hnsw()
+        return row
+
+    def bulk_add(self, vectors: list[np.ndarray | None]) -> None:
+        """Many rows at once (restore): one pass, one HNSW insertion batch."""
+        need = self.n + len(vectors)
+        if need > len(self._x):
+            self._grow(max(need, 2 * len(self._x)))
+        self._x[self.n : need] = 0
+        have = [i for i, v in enumerate(vectors) if v is not None]
+        if have:
+            rows = np.asarray(have, np.int64) + self.n
+            v = np.stack([self._check(vectors[i]) for i in have])
+            if self.storage == "float32":
+                self._x[rows] = v
+            else:
+                self._x[rows], self._scale[rows] = encode(v, self.storage)
+            self._valid[rows] = True
+            self._sum += v.sum(axis=0, dtype=np.float64)
+            self._count += len(have)
+        self.n = need
+        if self._hnsw is not None or self.n > self.exact_limit:
+            self._sync_hnsw()
+
+    def _grow(self, cap: int) -> None:
+        """Room for ``cap`` rows: the new rows are left unwritten (np.empty: pages become resident as rows are
+        added, not all at once), every row is written (zero or the vector) when it is added."""
+        x = np.empty((cap, self.dim), self._x.dtype)
+        x[: self.n] = self._x[: self.n]
+        if self.storage != "float32":
+            scale = np.zeros(cap, np.float32)
+            scale[: self.n] = self._scale[: self.n]
+            self._scale = scale
+        valid = np.zeros(cap, bool)
+        valid[: self.n] = self._valid[: self.n]
+        self._x, self._valid = x, valid
+
+    def _sync_hnsw(self) -> None:
+        if self._hnsw is None:
+            self._hnsw = faiss.IndexHNSWFlat(self.dim, self.hnsw_m, faiss.METRIC_INNER_PRODUCT)
+            self._hnsw.hnsw.efSearch = self.ef_search
+        if self._hnsw_rows < self.n:
+            self._hnsw.add(np.ascontiguousarray(self._rows_f32(self._hnsw_rows, self.n)))
+            self._hnsw_rows = self.n
+
+    @property
+    def mean(self) -> np.ndarray | None:
+        return (self._sum / self._count).astype(np.float32) if self.centred and self._count > 1 else None
+
+    def _products(self, rows, qs: np.ndarray) -> np.ndarray:
+        """(len(rows), len(qs)) inner products of stored rows (an index array or a slice) with float32 rows ``qs``:
+        BLAS on float32 rows, the numba kernel (``products``) on codes."""
+        if self.storage == "float32":
+            return self._x[rows] @ qs.T
+        if isinstance(rows, slice):
+            rows = np.arange(*rows.indices(self.n), dtype=np.int64)
+        return products(self._x, self._scale, rows, qs)
+
+    def row_scores(self, q: np.ndarray, rows) -> np.ndarray:
+        mu = self.mean
+        q = np.asarray(q, np.float32)
+        if mu is None:
+            return self._products(rows, q[None, :])[:, 0]
+        return self._centred(q, self._products(rows, np.stack([q, mu])), mu)
+
+    @staticmethod
+    def _centred(q: np.ndarray, xq_xm: np.ndarray, mu: np.ndarray) -> np.ndarray:
+        """cos(x - mu, q - mu) for unit rows x, from their products ``xq_xm`` = x @ [q, mu] (one pass over the
+        rows, no centred copy)."""
+        mm = float(mu @ mu)
+        num = xq_xm[:, 0] - float(q @ mu) - xq_xm[:, 1] + mm
+        xn = np.sqrt(np.maximum(1.0 - 2.0 * xq_xm[:, 1] + mm, 1e-12))
+        qn = float(np.linalg.norm(q - mu)) + 1e-9
+        return (num / (xn * qn)).astype(np.float32)
+
+    def scores_many(self, qs: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """(len(qs), len(rows)) scores of several query vectors against some rows (centred like ``row_scores``),
+        one matrix product; rows without a vector: NaN."""
+        qs = np.asarray(qs, np.float32).reshape(-1, self.dim)
+        mu = self.mean
+        # float32 rows: BLAS (0.25 vs 0.93 ms for einsum at 260 rows x 12 vectors x 1620 on one thread; BLAS' pool
+        # at one thread, as the CLI and daemon set it: service.cli.limit_native_threads)
+        if mu is None:
+            s = self._products(rows, qs).T
+        else:
+            xq = self._products(rows, np.concatenate([qs, mu[None, :]]))  # (rows, len(qs) + 1)
+            mm = float(mu @ mu)
+            num = xq[:, :-1].T - (qs @ mu)[:, None] - xq[:, -1][None, :] + mm
+            xn = np.sqrt(np.maximum(1.0 - 2.0 * xq[:, -1] + mm, 1e-12))
+            qn = np.linalg.norm(qs - mu[None, :], axis=1) + 1e-9
+            s = num / (qn[:, None] * xn[None, :])
+        return np.where(self._valid[rows][None, :], s, np.nan)
+
+    def all_scores(self, q: np.ndarray) -> np.ndarray | None:
+        """Scores of every row (invalid rows: -inf) when the channel is exact (below ``exact_limit``), else None."""
+        if self._hnsw is not None or self.n > self.exact_limit:
+            return None
+        s = self.row_scores(q, slice(0, self.n))
+        s[~self._valid[: self.n]] = -np.inf
+        return s
+
+    def top(self, q: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray | None]:
+        """(top-k rows, None) by inner product (uncentred): exact below ``exact_limit`` rows, HNSW above.
+        Callers estimate score statistics from a sample of rows (``row_scores``)."""
+        q = np.asarray(q, np.float32)
+        kk = min(k, self.n)
+        if kk <= 0:
+            return np.zeros(0, np.int64), None
+        if self._hnsw is None:
+            s = self._products(slice(0, self.n), q[None, :])[:, 0]
+            s[~self._valid[: self.n]] = -np.inf
+            idx = np.argpartition(-s, kk - 1)[:kk]
+            idx = idx[np.argsort(-s[idx], kind="stable")]
+            return idx[np.isfinite(s[idx])].astype(np.int64), None
+        _, idx = self._hnsw.search(q[None, :], kk)
+        idx = idx[0]
+        return idx[idx >= 0].astype(np.int64), None
