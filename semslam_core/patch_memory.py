@@ -26,7 +26,6 @@ of a restarted process start again from there.
 from __future__ import annotations
 
 import base64
-from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -35,13 +34,59 @@ UNKNOWN_GREY = 128
 STATE_VERSION = 2
 
 
-@dataclass
 class PatchRecord:
-    category: int
-    signature: np.ndarray
-    pixels: np.ndarray
-    distance: float  # to the category's running mean signature (at the last update of this category)
-    source: object  # caller's reference to where the patch came from (e.g. frame id / name)
+    """One <patch signature, patch> pair. ``distance``: to the category's running mean signature (at the last
+    update of this category); ``source``: the caller's reference to where the patch came from (e.g. frame id /
+    name). The pixels may be held PNG-encoded (``keep_png``: lossless, ~1.8x fewer bytes on 80x96 colour patches;
+    the mapper keeps the PNG it wrote to the map), ``pixels`` decodes them then."""
+
+    __slots__ = ("category", "signature", "_pixels", "_png", "distance", "source")
+
+    def __init__(self, category: int, signature: np.ndarray, pixels: np.ndarray, distance: float, source: object):
+        self.category, self.signature, self.distance, self.source = category, signature, distance, source
+        self._pixels: np.ndarray | None = pixels
+        self._png: bytes | None = None
+
+    def __repr__(self) -> str:
+        return (f"PatchRecord(category={self.category}, distance={self.distance}, source={self.source!r}, "
+                f"{'png' if self._pixels is None else 'pixels'} {self.nbytes} bytes)")
+
+    @property
+    def pixels(self) -> np.ndarray:
+        if self._pixels is not None:
+            return self._pixels
+        return cv2.imdecode(np.frombuffer(self._png, np.uint8), cv2.IMREAD_UNCHANGED)
+
+    @pixels.setter
+    def pixels(self, value: np.ndarray) -> None:
+        self._pixels, self._png = value, None
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of pixels held (raw or PNG)."""
+        return self._pixels.nbytes if self._pixels is not None else len(self._png)
+
+    def png(self) -> bytes | None:
+        """The pixels PNG-encoded (the kept encoding, else encoded now; None: not encodable)."""
+        if self._png is not None:
+            return self._png
+        ok, buf = cv2.imencode(".png", self._pixels)
+        return buf.tobytes() if ok else None
+
+    def keep_png(self, png: bytes | None = None) -> bool:
+        """Hold the pixels as ``png`` (this record's pixels PNG-encoded; None: encode them now) instead of raw
+        uint8 pixels; only when that encoding is lossless (uint8, (h, w) grey / BGR / BGRA) and smaller. Returns whether
+        it does."""
+        px = self._pixels
+        if px is None:
+            return True
+        if px.dtype != np.uint8 or not (px.ndim == 2 or (px.ndim == 3 and px.shape[2] in (3, 4))):
+            return False
+        png = png if png is not None else self.png()
+        if png is None or len(png) >= px.nbytes:  # noise does not compress: raw then
+            return False
+        self._png, self._pixels = bytes(png), None
+        return True
 
 
 class PatchMemory:
@@ -73,7 +118,7 @@ class PatchMemory:
 
     def candidate_bytes(self) -> int:
         """Pixel bytes held by the candidates (records share their candidate's pixels)."""
-        return sum(r.pixels.nbytes for pool in self._pool.values() for r in pool)
+        return sum(r.nbytes for pool in self._pool.values() for r in pool)
 
     def mean_signature(self, category: int) -> np.ndarray | None:
         c = int(category)

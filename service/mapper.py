@@ -183,8 +183,10 @@ class Mapper:
                             "undecodable pixels" if pixels is None else
                             f"a {len(e.signature)}-d signature, not {self.core.signature.dim}-d")
                 continue
-            mem.put(PatchRecord(int(cat), np.asarray(e.signature, np.float64), pixels, float(e.distance),
-                                (e.source_frame_id, e.source)))
+            rec = PatchRecord(int(cat), np.asarray(e.signature, np.float64), pixels, float(e.distance),
+                              (e.source_frame_id, e.source))
+            rec.keep_png(bytes(e.pixels) if bytes(e.pixels[:4]) == b"\x89PNG" else None)  # held as stored
+            mem.put(rec)
         return mem
 
     def follow(self, **opts) -> MapFollower:
@@ -446,11 +448,12 @@ class Mapper:
                     w.add_edge(p.edge[0], p.edge[1], p.edge[2], score=p.edge[3], robot_id=p.robot_id, stamp=p.stamp)
                 for cat, r in p.patches:  # a record may be a candidate from an earlier frame
                     src_frame, src_name = r.source
-                    ok, png = cv2.imencode(".png", r.pixels)
-                    if ok:
-                        w.upsert_patch(cat, r.signature, png.tobytes(), distance=r.distance,
+                    png = r.png()
+                    if png is not None:
+                        w.upsert_patch(cat, r.signature, png, distance=r.distance,
                                        source_frame_id=None if src_frame in self._pruned else src_frame,
                                        source=src_name, owner=self.owner)
+                        r.keep_png(png)  # in memory as in the map: PNG (lossless), not raw pixels
                 w.save_art_state(p.art_state, owner=self.owner)
             p.pruned = list(getattr(w, "pruned", []) or [])
             self._pruned.update(p.pruned)  # writes run in ticket order: the next write sees them

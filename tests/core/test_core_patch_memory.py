@@ -112,3 +112,24 @@ def test_put_seeds_the_candidates_and_state_round_trips_with_them():
     assert restored.candidates_of(0) == [mem.best(0)]
     with pytest.raises(ValueError):
         PatchMemory(0)
+
+
+def test_a_record_held_as_png_gives_the_same_pixels_in_fewer_bytes():
+    from semslam_core.patch_memory import PatchRecord, record_from_dict, record_to_dict
+
+    yy, xx = np.mgrid[0:96, 0:80]
+    px = np.stack([yy * 2, xx * 3, (yy + xx) % 256], axis=2).astype(np.uint8)
+    rec = PatchRecord(3, np.array([0.5]), px.copy(), 0.1, (7, "a"))
+    png = rec.png()
+    assert rec.keep_png(png) and rec.png() == png and rec.nbytes == len(png) < px.nbytes
+    assert np.array_equal(rec.pixels, px) and rec.pixels.dtype == np.uint8
+    assert np.array_equal(record_from_dict(record_to_dict(rec)).pixels, px)
+    mem = PatchMemory()
+    mem.put(rec)
+    assert mem.candidate_bytes() == len(png) and np.array_equal(mem.reconstruct([[3]], (96, 80, 3)), px)
+    rec.pixels = px  # setting pixels drops the kept PNG
+    assert rec.nbytes == px.nbytes
+    noise = np.random.default_rng(0).integers(0, 255, px.shape, dtype=np.uint8)  # larger as PNG
+    for odd in (px.astype(np.float32), px[:, :, :1], noise):  # not lossless / not smaller as PNG: kept raw
+        r = PatchRecord(0, np.array([0.0]), odd, 0.0, None)
+        assert not r.keep_png() and r.pixels is odd
