@@ -37,15 +37,17 @@ STATE_VERSION = 2
 class PatchRecord:
     """One <patch signature, patch> pair. ``distance``: to the category's running mean signature (at the last
     update of this category); ``source``: the caller's reference to where the patch came from (e.g. frame id /
-    name). The pixels may be held PNG-encoded (``keep_png``: lossless, ~1.8x fewer bytes on 80x96 colour patches;
-    the mapper keeps the PNG it wrote to the map), ``pixels`` decodes them then."""
+    name). The pixels may be held PNG-encoded (``keep_png``: lossless, ~1.8x fewer bytes on 80x96 colour patches)
+    or not at all (``drop_pixels``: read back through a loader when asked for, e.g. from the map); ``pixels``
+    decodes / loads them then."""
 
-    __slots__ = ("category", "signature", "_pixels", "_png", "distance", "source")
+    __slots__ = ("category", "signature", "_pixels", "_png", "_load", "distance", "source")
 
     def __init__(self, category: int, signature: np.ndarray, pixels: np.ndarray, distance: float, source: object):
         self.category, self.signature, self.distance, self.source = category, signature, distance, source
         self._pixels: np.ndarray | None = pixels
         self._png: bytes | None = None
+        self._load = None  # drop_pixels: category -> pixels
 
     def __repr__(self) -> str:
         return (f"PatchRecord(category={self.category}, distance={self.distance}, source={self.source!r}, "
@@ -55,23 +57,30 @@ class PatchRecord:
     def pixels(self) -> np.ndarray:
         if self._pixels is not None:
             return self._pixels
-        return cv2.imdecode(np.frombuffer(self._png, np.uint8), cv2.IMREAD_UNCHANGED)
+        if self._png is not None:
+            return cv2.imdecode(np.frombuffer(self._png, np.uint8), cv2.IMREAD_UNCHANGED)
+        return self._load(self.category)
 
     @pixels.setter
     def pixels(self, value: np.ndarray) -> None:
-        self._pixels, self._png = value, None
+        self._pixels, self._png, self._load = value, None, None
 
     @property
     def nbytes(self) -> int:
-        """Bytes of pixels held (raw or PNG)."""
-        return self._pixels.nbytes if self._pixels is not None else len(self._png)
+        """Bytes of pixels held (raw or PNG; 0 when dropped)."""
+        return self._pixels.nbytes if self._pixels is not None else len(self._png) if self._png is not None else 0
 
     def png(self) -> bytes | None:
         """The pixels PNG-encoded (the kept encoding, else encoded now; None: not encodable)."""
         if self._png is not None:
             return self._png
-        ok, buf = cv2.imencode(".png", self._pixels)
+        ok, buf = cv2.imencode(".png", self.pixels)
         return buf.tobytes() if ok else None
+
+    def drop_pixels(self, load) -> None:
+        """Hold no pixels: ``load(category)`` gives them back when asked for (it must give this record's pixels:
+        e.g. the map's stored patch of the category while this record is the category's record)."""
+        self._pixels, self._png, self._load = None, None, load
 
     def keep_png(self, png: bytes | None = None) -> bool:
         """Hold the pixels as ``png`` (this record's pixels PNG-encoded; None: encode them now) instead of raw
@@ -79,7 +88,7 @@ class PatchRecord:
         it does."""
         px = self._pixels
         if px is None:
-            return True
+            return self._png is not None
         if px.dtype != np.uint8 or not (px.ndim == 2 or (px.ndim == 3 and px.shape[2] in (3, 4))):
             return False
         png = png if png is not None else self.png()

@@ -185,9 +185,25 @@ class Mapper:
                 continue
             rec = PatchRecord(int(cat), np.asarray(e.signature, np.float64), pixels, float(e.distance),
                               (e.source_frame_id, e.source))
-            rec.keep_png(bytes(e.pixels) if bytes(e.pixels[:4]) == b"\x89PNG" else None)  # held as stored
+            self._hold(mem, rec, bytes(e.pixels) if bytes(e.pixels[:4]) == b"\x89PNG" else None, committed=True)
             mem.put(rec)
         return mem
+
+    def _hold(self, mem: PatchMemory, rec: PatchRecord, png: bytes | None, committed: bool) -> None:
+        """A record stored in the map (``committed``) is held without its pixels when there is one candidate per
+        category (a record once replaced never comes back, so the map's patch of its category is its pixels:
+        ``_stored_patch``), else as the PNG stored (lossless)."""
+        if mem.candidates == 1 and committed:
+            rec.drop_pixels(self._stored_patch)
+        else:
+            rec.keep_png(png)
+
+    def _stored_patch(self, category: int) -> np.ndarray:
+        e = self.store.load_patch(category, owner=self.owner)
+        pixels = None if e is None else cv2.imdecode(np.frombuffer(e.pixels, np.uint8), cv2.IMREAD_UNCHANGED)
+        if pixels is None:
+            raise NotFoundError(f"patch memory of {self.owner}: no stored patch of category {category}")
+        return pixels
 
     def follow(self, **opts) -> MapFollower:
         """Follow other daemons' writes to the map (service.map_follow): their keyframes become revisit candidates,
@@ -415,6 +431,7 @@ class Mapper:
         with self._write_turn:
             while self._written != p.ticket - 1:
                 self._write_turn.wait()
+        held: list = []  # (patch record, its PNG) written with this frame
         try:
             with self.store.write() as w:
                 # at most once per frame across daemons (a hand-over): exact, after the map's write lock
@@ -453,8 +470,10 @@ class Mapper:
                         w.upsert_patch(cat, r.signature, png, distance=r.distance,
                                        source_frame_id=None if src_frame in self._pruned else src_frame,
                                        source=src_name, owner=self.owner)
-                        r.keep_png(png)  # in memory as in the map: PNG (lossless), not raw pixels
+                        held.append((r, png))
                 w.save_art_state(p.art_state, owner=self.owner)
+            for r, png in held:  # in memory as in the map (once committed: what _stored_patch reads)
+                self._hold(self.memory, r, png, committed=w.committed)
             p.pruned = list(getattr(w, "pruned", []) or [])
             self._pruned.update(p.pruned)  # writes run in ticket order: the next write sees them
             p.written = True

@@ -354,6 +354,14 @@ class MapReads:
             return {r.category: as_patch(r) for r in rows}
         return self._read(q)
 
+    def load_patch(self, category: int, owner: str = "default") -> PatchEntry | None:
+        """One category's best-fit patch of ``owner`` (None: none stored)."""
+        def q(s: OrmSession):
+            r = s.scalar(select(S.PatchMemoryRow).where(S.PatchMemoryRow.owner == owner,
+                                                        S.PatchMemoryRow.category == int(category)))
+            return as_patch(r) if r is not None else None
+        return self._read(q)
+
     def stats(self) -> dict[str, int]:
         def q(s: OrmSession):
             def n(model, *where):

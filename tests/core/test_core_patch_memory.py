@@ -133,3 +133,14 @@ def test_a_record_held_as_png_gives_the_same_pixels_in_fewer_bytes():
     for odd in (px.astype(np.float32), px[:, :, :1], noise):  # not lossless / not smaller as PNG: kept raw
         r = PatchRecord(0, np.array([0.0]), odd, 0.0, None)
         assert not r.keep_png() and r.pixels is odd
+
+
+def test_a_record_without_pixels_loads_them_when_asked():
+    from semslam_core.patch_memory import PatchRecord
+
+    px = np.full((4, 5, 3), 9, np.uint8)
+    asked = []
+    rec = PatchRecord(2, np.array([0.5]), px, 0.1, None)
+    rec.drop_pixels(lambda c: asked.append(c) or px)
+    assert rec.nbytes == 0 and not rec.keep_png() and np.array_equal(rec.pixels, px) and asked == [2]
+    assert rec.png() is not None and asked == [2, 2]

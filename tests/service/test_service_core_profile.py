@@ -130,3 +130,33 @@ def test_patch_candidates_of_earlier_and_pruned_frames_point_at_stored_frames(tm
         pruned += e.source_frame_id is None
     assert earlier > 0 and pruned > 0  # records from earlier frames, some of them pruned since
     store.close()
+
+
+@pytest.mark.parametrize("profile", ["service", "thesis"])
+def test_patch_records_are_held_as_stored_and_give_the_stored_pixels(tmp_path, profile):
+    """Once written, a record holds no pixels (one candidate per category: the service profile; they are read back
+    from the map) or the PNG written (20 candidates: the thesis profile); either way ``pixels`` is what the map
+    stores, in this process and after a restart."""
+    import cv2
+    import numpy as np
+
+    from simulator import iter_frames
+
+    url = f"sqlite:///{tmp_path / 'm.db'}"
+    settings = load_settings(None, core={"profile": profile})
+    store = open_map_store(url)
+    mapper = Mapper(store, settings)
+    for i, img, _t, _w in iter_frames(1, 40, (160, 120)):
+        if i >= 12:
+            break
+        mapper.process_frame("r1", img, i, float(i))
+    for m in (mapper, Mapper(store, settings)):  # this process; a restart
+        entries = store.load_patch_memory()
+        assert entries and len(entries) == len(m.memory)
+        for cat, e in entries.items():
+            rec = m.memory.best(cat)
+            stored = cv2.imdecode(np.frombuffer(e.pixels, np.uint8), cv2.IMREAD_UNCHANGED)
+            assert np.array_equal(rec.pixels, stored)
+            assert rec.nbytes == (0 if profile == "service" else len(e.pixels))
+        m.close()
+    store.close()
