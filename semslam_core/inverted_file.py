@@ -7,7 +7,8 @@ addresses of its terms' arrays (no gather of the postings into one array first: 
 sums), the kernel adds them into a reused float32 buffer and takes the allowed rows' statistics and top k (a size-k
 heap) from the rows its postings touched (all rows when the postings outnumber them), so nothing of size n is
 allocated or sorted per query. The channel's lock keeps adds (which may reallocate a term's array) from running
-between a query's taking the addresses and its kernel, which holds the GIL.
+between a query's taking the addresses and the end of its kernel; the kernel releases the GIL (each query sums into
+a buffer of its own), so another robot's pixel work runs on the other core meanwhile.
 Checked against the scipy implementation it replaces (tests/revisit/reference_index.py).
 """
 
@@ -26,9 +27,9 @@ def _njit(signature=None):
     def wrap(fn):
         args = (signature,) if signature else ()
         try:  # compiled at import (or on first use without a signature), cached beside this module
-            return numba.njit(*args, cache=True, boundscheck=False)(fn)
+            return numba.njit(*args, cache=True, nogil=True, boundscheck=False)(fn)
         except RuntimeError:  # pragma: no cover (no writable cache location)
-            return numba.njit(*args, cache=False, boundscheck=False)(fn)
+            return numba.njit(*args, cache=False, nogil=True, boundscheck=False)(fn)
 
     return wrap
 

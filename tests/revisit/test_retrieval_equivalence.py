@@ -165,3 +165,51 @@ def test_allowed_rows():
     assert a.without([5, 7, 12]).excluded.tolist() == [2, 5, 7]
     assert Allowed.from_mask(a.mask()).excluded.tolist() == [2, 5]
     assert not Allowed(2, np.array([0, 1])).any() and Allowed(3, np.zeros(0, np.int64)).contains([1]).all()
+
+
+def test_sparse_kernel_releases_the_gil_and_concurrent_queries_and_adds_stay_exact():
+    """The kernel runs without the GIL: queries from two threads (each summing into a buffer of its own) while a
+    third thread adds rows give, for the rows that existed when the adding stopped, the scores of a serial run."""
+    import threading
+
+    from semslam_core import inverted_file
+
+    assert inverted_file._search.targetoptions["nogil"] is True
+    rng = np.random.default_rng(7)
+    docs = _zipf_docs(rng, 1200, 500, 1, 90)
+    ch = SparseChannel()
+    ch.bulk_add(docs[:600])
+    queries = [docs[int(i)][:40] for i in rng.integers(0, 600, 30)]
+    errors: list[BaseException] = []
+
+    def ask() -> None:
+        try:
+            for _ in range(20):
+                for q in queries:
+                    s = ch.scores(q)
+                    assert s is None or (len(s) >= 600 and np.isfinite(s).all())  # None: stop words only
+        except BaseException as exc:  # noqa: BLE001 - reported by the main thread
+            errors.append(exc)
+
+    def grow() -> None:
+        for d in docs[600:]:
+            ch.add(d)
+
+    threads = [threading.Thread(target=ask), threading.Thread(target=ask), threading.Thread(target=grow)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60)
+    assert not errors, errors
+    serial = SparseChannel()
+    serial.bulk_add(docs[:600])
+    for d in docs[600:]:
+        serial.add(d)
+    answered = 0
+    for q in queries:
+        a, b = ch.scores(q), serial.scores(q)
+        assert (a is None) == (b is None)
+        if a is not None:
+            np.testing.assert_array_equal(a, b)
+            answered += 1
+    assert answered >= 10
