@@ -42,17 +42,15 @@ import cv2
 import numpy as np
 
 from semslam_core.fuzzy_art import FuzzyART
-from semslam_core.patch_grid import check_frame, patch_view, to_bgr_uint8
+from semslam_core.patch_grid import patch_view, to_bgr_uint8
 from semslam_core.patch_memory import PatchMemory, PatchRecord
-from semslam_core.patch_signature import patch_signatures
 from semslam_core.pipeline import FrameDescription, SemanticPipeline
-from semslam_core.place_words import analysis_image, as_dict, frame_words
-from semslam_core.retrieval_descriptor import FeatureExtractor, Features, grey_uint8
 from semslam_core.revisit_detector import KeyframeVectors, RevisitDetector
 from semslam_core.semantic_descriptor import SemanticDescriptor, describe
 from semslam_core.visual_vocabulary import VisualVocabulary
 from service.assignment import DuplicateFrameError
 from service.core_profile import ADOPTED_FROM, art_record, check_art_record, core_config, core_profile
+from service.frame_preparation import FramePreparation, PreparedFrame
 from service.map_follow import MapFollower
 from service.mapper_index import CH_META, CH_ORB, CH_WORDS, KeyframeCodec, restore_index, revisit_config
 from service.mapper_records import Candidate, FrameOutcome, Localization, LookupCandidate, RevisitMatch
@@ -60,22 +58,6 @@ from storage.records import NotFoundError, StoredStateError
 
 log = logging.getLogger(__name__)
 
-
-
-@dataclass
-class _Prepared:
-    """The per-frame work that touches no shared state, done before the mapper lock is taken."""
-
-    image: np.ndarray
-    signatures: np.ndarray | None  # patch signatures (thesis 3.1.1); None: not needed (lookups, _lookup_prepare)
-    features: Features  # ORB keypoints
-    gradient: np.ndarray | None  # gradient-grid retrieval vector
-    hog: np.ndarray | None  # condition-robust regional gradient vector
-    thumbnail: bytes | None
-    nearest: tuple | None  # VisualVocabulary.snapshot_nearest of the ORB descriptors
-    ms: float  # time spent
-    words: dict[str, float] | None = None  # place words of the frame (semslam_core.place_words)
-    words_ms: float = 0.0  # time spent on them (included in ms)
 
 
 @dataclass
@@ -133,9 +115,9 @@ class Mapper:
         self._written = 0  # ... and written to the database, in that order
         self._pruned: set[int] = set()  # frames pruned by a write whose _apply has not run yet
         self._write_turn = threading.Condition()
-        self._local = threading.local()  # one FeatureExtractor (OpenCV ORB object) per thread
         self.core = core_config(settings)
         self.rcfg = revisit_config(settings)
+        self._frames = FramePreparation(self.core, self.rcfg.features, settings.revisit.thumbnail_width)
         self.sample_every = int(getattr(settings.storage, "frame_sample_every", 1) or 0)
         self.stats = {"frames": 0, "keyframes": 0, "places": 0, "revisits": 0, "errors": 0}
         self.profile = core_profile(settings)
@@ -265,36 +247,11 @@ class Mapper:
         return desc
 
     # ------------------------------------------------------------------ per frame
-    def _prepare(self, image: np.ndarray, thumbnail: bool, words: bool = False, signatures: bool = True) -> _Prepared:
-        """Patch signatures, ORB features, gradient grid, thumbnail and (``words``) place words of a frame: pure
-        functions of the image, computed outside the lock so that two robots' frames (or a lookup) overlap on two
-        cores. The words' analysis image (160 px wide) is also the thumbnail's source at that width."""
-        t = time.perf_counter()
-        image = check_frame(image)
-        ext = getattr(self._local, "extractor", None)
-        if ext is None:
-            ext = self._local.extractor = FeatureExtractor(self.rcfg.features)
-        grey = grey_uint8(image)  # once for the ORB features, gradient grid, hog and (BGR frames) signatures
-        if signatures:
-            bgr = image.ndim == 3 and image.shape[2] == 3 and image.dtype == np.uint8
-            src = grey if bgr and "hsv" not in self.core.signature.channels else image  # the same grey levels
-            sig = patch_signatures(src, self.core.grid, self.core.signature)
-        else:
-            sig = None
-        feats = ext.features(grey)
-        grad = ext.gradient(grey)
-        hog = ext.hog(grey)
-        scores, small, words_ms = None, image, 0.0
-        if words:
-            tw = time.perf_counter()
-            small = analysis_image(image, self.core.grid)
-            scores = as_dict(frame_words(small, self.core.grid))
-            words_ms = (time.perf_counter() - tw) * 1e3
-        width = self.settings.revisit.thumbnail_width
-        thumb = self._thumbnail(small if small.shape[1] == width else image) if thumbnail else None
-        near = self.detector.vocabulary.snapshot_nearest(feats.descriptors) if len(feats) else None
-        return _Prepared(image, sig, feats, grad, hog, thumb, near, (time.perf_counter() - t) * 1e3, scores,
-                         words_ms)
+    def _prepare(self, image: np.ndarray, thumbnail: bool, words: bool = False, signatures: bool = True
+                 ) -> PreparedFrame:
+        """The frame's pure work (``FramePreparation.prepare``), outside the lock: two robots' frames (or a lookup)
+        overlap on two cores."""
+        return self._frames.prepare(image, self.detector.vocabulary, thumbnail, words, signatures)
 
     def _describe(self, sig: np.ndarray, learn: bool) -> FrameDescription:
         """``SemanticPipeline.describe_frame`` from precomputed patch signatures: Fuzzy ART (learning online unless
@@ -526,17 +483,6 @@ class Mapper:
             self.detector.vocabulary.assign(rows, ids)
         p.vectors.words = self.detector.vocabulary.global_ids(p.local_words)
 
-    def _thumbnail(self, image: np.ndarray) -> bytes | None:
-        width = self.settings.revisit.thumbnail_width
-        if width <= 0:
-            return None
-        bgr = to_bgr_uint8(image)
-        if bgr.shape[1] > width:
-            bgr = cv2.resize(bgr, (width, max(1, round(bgr.shape[0] * width / bgr.shape[1]))),
-                             interpolation=cv2.INTER_AREA)
-        ok, jpg = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, 85])
-        return jpg.tobytes() if ok else None
-
     # ------------------------------------------------------------------ read-only
     def lookup(self, image: np.ndarray | None = None, frame_id: int | None = None, k: int = 5
                ) -> list[LookupCandidate]:
@@ -587,11 +533,11 @@ class Mapper:
                             best.frame_id if best else None, best.score if best else None, verified, cands,
                             {"prepare": prep.ms, "total": (time.perf_counter() - t0) * 1e3}, revisit)
 
-    def _lookup_prepare(self, image: np.ndarray) -> _Prepared:  # signatures only if the ART layout / FIS weigh in
+    def _lookup_prepare(self, image: np.ndarray) -> PreparedFrame:  # signatures only if the ART layout / FIS weigh in
         r = self.rcfg
         return self._prepare(image, False, signatures=r.lookup_weights.layout > 0 or r.semantic_weight > 0)
 
-    def _lookup_vectors(self, prep: _Prepared) -> KeyframeVectors:  # mapper lock held, nothing learned
+    def _lookup_vectors(self, prep: PreparedFrame) -> KeyframeVectors:  # mapper lock held, nothing learned
         desc = self._describe(prep.signatures, learn=False) if prep.signatures is not None else None
         v = self.detector.vectors(prep.features, prep.gradient, desc and desc.category_grid,
                                   desc and desc.descriptor, learn=False, nearest=prep.nearest, hog=prep.hog)
