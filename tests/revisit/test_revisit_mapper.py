@@ -209,7 +209,6 @@ def test_lock_free_preparation_matches_the_pipeline():
 def test_lookup_skips_the_semantic_description_it_does_not_weigh(monkeypatch):
     """With the default lookup weights (ART layout 0, FIS similarity 0) a lookup by image computes no patch
     signatures, and ranks exactly as the full path (signatures -> ART categories -> layout terms) does."""
-    import service.mapper as mapper_mod
 
     frames, _ = two_traversals(N)
     mapper = Mapper(open_map_store("sqlite://"), _settings())
@@ -224,8 +223,10 @@ def test_lookup_skips_the_semantic_description_it_does_not_weigh(monkeypatch):
     assert full.layout is not None and len(full.layout)
     ref = mapper.detector.rank(full, k=3, verify_top=3)
     calls = []
-    real = mapper_mod.patch_signatures
-    monkeypatch.setattr(mapper_mod, "patch_signatures", lambda *a, **kw: calls.append(1) or real(*a, **kw))
+    from service import frame_preparation
+
+    real = frame_preparation.patch_signatures
+    monkeypatch.setattr(frame_preparation, "patch_signatures", lambda *a, **kw: calls.append(1) or real(*a, **kw))
     got = mapper.lookup(image=img, k=3)
     assert calls == []
     assert [(c.frame_id, c.score) for c in got] == [(c.key, c.score) for c in ref.candidates]
