@@ -12,8 +12,9 @@ The kernel releases the GIL and is compiled once at import (cached beside this m
 from __future__ import annotations
 
 import faiss
-import numba
 import numpy as np
+
+from .jit import kernel
 
 STORAGE = {"float32": np.float32, "int16": np.int16, "int8": np.int8}
 QMAX = {"int16": 32767.0, "int8": 127.0}
@@ -52,12 +53,7 @@ def _products_py(codes, scale, rows, qs, out):  # pragma: no cover (compiled)
 
 _SIGNATURES = [f"void({t}[:, ::1], float32[::1], int64[::1], float32[:, ::1], float32[:, ::1])"
                for t in ("int16", "int8")]
-try:  # compiled now, or loaded from numba's cache beside this module / in the user's cache folder
-    _products_kernel = numba.njit(_SIGNATURES, nogil=True, cache=True, fastmath=True,
-                                  boundscheck=False)(_products_py)
-except RuntimeError:  # no writable cache location: compile in memory
-    _products_kernel = numba.njit(_SIGNATURES, nogil=True, cache=False, fastmath=True,
-                                  boundscheck=False)(_products_py)
+_products_kernel = kernel(_SIGNATURES, fastmath=True)(_products_py)  # compiled now (semslam_core/jit.py)
 
 
 def products(codes: np.ndarray, scale: np.ndarray, rows: np.ndarray, qs: np.ndarray) -> np.ndarray:

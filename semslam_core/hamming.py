@@ -13,10 +13,11 @@ import (cached beside this module); the kernel releases the GIL, so two robots' 
 from __future__ import annotations
 
 import llvmlite.ir as ir
-import numba
 import numpy as np
 from numba import types
 from numba.extending import intrinsic
+
+from .jit import kernel
 
 LANES = 4  # 64-bit lanes of a 256-bit ORB descriptor
 NO_WORD = 8 * 8 * LANES + 1  # distance reported when there is no word at all (257)
@@ -72,10 +73,7 @@ def _nearest_py(q, c0, c1, c2, c3, chunk, out_row, out_dist):  # pragma: no cove
         out_row[a + 1], out_dist[a + 1] = row_b, dist_b
 
 
-try:  # compiled now (~1 s), or loaded from numba's cache beside this module / in the user's cache folder
-    _nearest_kernel = numba.njit(_SIGNATURE, nogil=True, cache=True, boundscheck=False)(_nearest_py)
-except RuntimeError:  # no writable cache location (a read-only install without a home): compile in memory
-    _nearest_kernel = numba.njit(_SIGNATURE, nogil=True, cache=False, boundscheck=False)(_nearest_py)
+_nearest_kernel = kernel(_SIGNATURE)(_nearest_py)  # compiled now (~1 s) or loaded from its cache (jit.py)
 
 
 _TWO_SIGNATURE = ("void(uint64[:, ::1], uint64[::1], uint64[::1], uint64[::1], uint64[::1], int64[::1], int64[::1], "
@@ -106,10 +104,7 @@ def _two_nearest_py(q, c0, c1, c2, c3, out_row, out_d1, out_d2):  # pragma: no c
         out_row[a], out_d1[a], out_d2[a] = best, np.int64(key >> shift), np.int64(second)
 
 
-try:
-    _two_nearest_kernel = numba.njit(_TWO_SIGNATURE, nogil=True, cache=True, boundscheck=False)(_two_nearest_py)
-except RuntimeError:  # as above
-    _two_nearest_kernel = numba.njit(_TWO_SIGNATURE, nogil=True, cache=False, boundscheck=False)(_two_nearest_py)
+_two_nearest_kernel = kernel(_TWO_SIGNATURE)(_two_nearest_py)
 
 
 def as_lanes(descriptors: np.ndarray) -> np.ndarray:

@@ -22,16 +22,9 @@ import numpy as np
 from numba import types
 from numba.extending import intrinsic
 
+from .jit import kernel
 
-def _njit(signature=None):
-    def wrap(fn):
-        args = (signature,) if signature else ()
-        try:  # compiled at import (or on first use without a signature), cached beside this module
-            return numba.njit(*args, cache=True, nogil=True, boundscheck=False)(fn)
-        except RuntimeError:  # pragma: no cover (no writable cache location)
-            return numba.njit(*args, cache=False, nogil=True, boundscheck=False)(fn)
-
-    return wrap
+_njit = kernel  # compiled at import with a signature, else on first use (semslam_core/jit.py)
 
 
 def _pointer(dtype):

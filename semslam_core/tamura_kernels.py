@@ -27,10 +27,11 @@ import math
 import threading
 
 import llvmlite.ir as ir
-import numba
 import numpy as np
 from numba import types
 from numba.extending import intrinsic
+
+from .jit import kernel
 
 PAD = 32  # reach of the largest coarseness window pair (2^5)
 GRAD_MAX = 3 * 255  # largest |Prewitt dH| or |dV| on 0..255 grey
@@ -38,16 +39,10 @@ DIRECTION_BINS = 16
 DIRECTION_THRESHOLD = 12.0
 
 
-def _jit(fn):
-    """A kernel: ``nogil``, compiled on its first call (a few seconds, once: then loaded from numba's cache beside
-    this module or in the user's cache folder, ~0.1 s each) so that importing the package stays cheap."""
-    try:
-        return numba.njit(nogil=True, cache=True, boundscheck=False, error_model="numpy")(fn)
-    except RuntimeError:  # no writable cache location (a read-only install without a home): compile in memory
-        return numba.njit(nogil=True, cache=False, boundscheck=False, error_model="numpy")(fn)
+_jit = kernel(error_model="numpy")  # compiled on first call: importing the package stays cheap
 
 
-@numba.njit(cache=True)
+@kernel()
 def _reflect(i, n):  # pragma: no cover (compiled)
     """``cv2.BORDER_REFLECT`` (numpy "symmetric") of index ``i`` into ``0..n-1``, repeated when ``|i|`` > n."""
     if n == 1:
@@ -56,7 +51,7 @@ def _reflect(i, n):  # pragma: no cover (compiled)
     return j if j < n else 2 * n - 1 - j
 
 
-@numba.njit(cache=True)
+@kernel()
 def _integral(g, y0, x0, h, w, ii, cols):  # pragma: no cover (compiled)
     """``ii[i, j]`` = sum of the region ``g[y0:y0+h, x0:x0+w]`` reflected by PAD over rows < i and columns < j
     (int32, wrapping). ``cols``: scratch of w + 2 PAD int64."""
@@ -76,7 +71,7 @@ def _integral(g, y0, x0, h, w, ii, cols):  # pragma: no cover (compiled)
             row[j + 1] = np.int32(prev[j + 1] + acc)
 
 
-@numba.njit(cache=True)
+@kernel()
 def _key(ii, yy, w, half, shift, tag, out):  # pragma: no cover (compiled)
     """``out[x] = max(out[x], max(4^k E_k,h, 4^k E_k,v) << shift | tag)`` along padded row ``yy`` (x < w) for
     windows of side ``2 half``; row views start at the leftmost column read, so every index is ``x + const``."""
@@ -93,7 +88,7 @@ def _key(ii, yy, w, half, shift, tag, out):  # pragma: no cover (compiled)
         out[x] = max(out[x], np.int32((max(e_h, e_v) << shift) | tag))
 
 
-@numba.njit(cache=True)
+@kernel()
 def _row_codes(ii, yy, w, out):  # pragma: no cover (compiled)
     """``out[x]`` = the winning key along padded row ``yy`` (``& 7`` is ``7 - k``)."""
     out[:w] = 0
@@ -104,7 +99,7 @@ def _row_codes(ii, yy, w, out):  # pragma: no cover (compiled)
     _key(ii, yy, w, 16, 3, 2, out)
 
 
-@numba.njit(cache=True)
+@kernel()
 def _region_sums(g, y0, x0, h, w, ph, pw, ii, cols, codes, sums, r0, c0):  # pragma: no cover (compiled)
     """Add the sum of ``S_best`` over each ``ph x pw`` patch of the region to ``sums[r0 + r, c0 + c]``."""
     _integral(g, y0, x0, h, w, ii, cols)
@@ -172,7 +167,7 @@ _BIN_SHIFT = np.float32(DIRECTION_BINS / 2)
 _WEAK = 2 * int(DIRECTION_THRESHOLD)  # |dH| + |dV| < 24 <=> |dG| < 12
 
 
-@numba.njit(cache=True, error_model="numpy")  # no ZeroDivisionError branch: the loop over pixels vectorises
+@kernel(error_model="numpy")  # no ZeroDivisionError branch: the loop over pixels vectorises
 def _bin(d_h, d_v):  # pragma: no cover (compiled)
     """Tamura's bin (0..15) of the Prewitt pair ``(dH, dV)`` (integers), 16 for a weak pixel: the operations of
     ``cv2.phase`` (SIMD path: min / max, fma) and ``cv2.convertScaleAbs`` (fma, round half to even) in float32,
@@ -191,7 +186,7 @@ def _bin(d_h, d_v):  # pragma: no cover (compiled)
     return np.int32(DIRECTION_BINS) if abs(d_h) + abs(d_v) < _WEAK else b
 
 
-@numba.njit(cache=True)
+@kernel()
 def _edge_bin(ra, rb, rc, xl, x, xr):  # pragma: no cover (compiled)
     """``_bin`` at column ``x`` of rows ``ra`` (above), ``rb``, ``rc`` (below), the left / right neighbours at
     columns ``xl`` / ``xr``."""
@@ -202,7 +197,7 @@ def _edge_bin(ra, rb, rc, xl, x, xr):  # pragma: no cover (compiled)
     return _bin(d_h, d_v)
 
 
-@numba.njit(cache=True)
+@kernel()
 def _direction_region(g, y0, x0, h, w, ph, pw, bins, hist, r0, c0):  # pragma: no cover (compiled)
     """Count the direction bin (16 = weak) of every pixel of the region ``g[y0:y0+h, x0:x0+w]`` reflected by 1 px
     into ``hist[r0 + r, c0 + c, x & 3, bin]`` of its ``ph x pw`` patch (four interleaved copies: consecutive
@@ -249,7 +244,7 @@ _direction_counts = _jit(_direction_counts_py)
 _pair_bins = _jit(_pair_bins_py)
 
 
-@numba.njit(cache=True)
+@kernel()
 def _group_add(seg, n, s, t, k, main):  # pragma: no cover (compiled)
     """Add ``seg[:n]`` (the next ``n`` values of a patch in row-major order, ``k`` of them already added) to the
     patch sum ``s`` in the order of OpenCV's INTER_AREA block sum: ``s += ((a + b) + c) + d`` per 4 values (``t``
@@ -272,14 +267,14 @@ def _group_add(seg, n, s, t, k, main):  # pragma: no cover (compiled)
     return s, t
 
 
-@numba.njit(cache=True)
+@kernel()
 def _quads(v, n, out):  # pragma: no cover (compiled)
     """``out[j] = ((v[4j] + v[4j+1]) + v[4j+2]) + v[4j+3]`` for j < n / 4 (float32, vectorised across j)."""
     for j in range(n // 4):
         out[j] = ((v[4 * j] + v[4 * j + 1]) + v[4 * j + 2]) + v[4 * j + 3]
 
 
-@numba.njit(cache=True)
+@kernel()
 def _fast_moments(g, ph, pw, mean, mu2, mu4, v, e2, e4, q, q4):  # pragma: no cover (compiled)
     """The regular case with a patch width that is a multiple of 4, a row at a time over the whole frame width:
     the per-pixel values and the sums of 4 vectorised, then each patch's float32 chain ``s += quad``."""
