@@ -26,6 +26,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from .patch_signature import grey_u8
+
 
 @dataclass(frozen=True)
 class FeatureConfig:
@@ -89,15 +91,14 @@ class Features:
 
 
 def grey_uint8(image: np.ndarray) -> np.ndarray:
-    """HxW uint8 grey levels of a grey / BGR(A) frame; uint16 scaled by 255/65535 and rounded, as the patch
-    signatures' grey (``patch_signature.grey_u8``: the same levels for every consumer of a frame)."""
-    if image.dtype == np.uint16:
-        image = cv2.convertScaleAbs(image, alpha=255.0 / 65535.0)
+    """HxW uint8 grey levels of a frame: the patch signatures' grey (``patch_signature.grey_u8``: BGR(A) converted,
+    uint16 scaled by 255/65535) for uint8 / uint16 frames, so every consumer of a frame sees the same levels;
+    other dtypes saturated to 0..255."""
+    if image.dtype in (np.uint8, np.uint16):
+        return grey_u8(image)
     if image.ndim == 3:
         image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY if image.shape[2] == 3 else cv2.COLOR_BGRA2GRAY)
-    if image.dtype != np.uint8:
-        image = cv2.convertScaleAbs(image)
-    return image
+    return cv2.convertScaleAbs(image)
 
 
 class FeatureExtractor:
