@@ -59,6 +59,19 @@ def _exit_if_not_stopped_within(seconds: float, log) -> None:
     timer.start()
 
 
+def freeze_startup_heap(log) -> None:
+    """Move what the start made (imported modules, numba / SQLAlchemy / pydantic objects, the restored map's index)
+    out of the cyclic garbage collector's view (``gc.freeze``): ~230k objects that live as long as the process.
+    Unfrozen, every full collection walks them all, and that pause (105 ms at 600 keyframes on the simulated tour,
+    134 ms for a full collection; docs/daemon.md "Performance") lands on whichever frame or lookup is running.
+    Frozen objects are still freed by reference counting; only reference cycles among them would stay."""
+    import gc
+
+    gc.collect()
+    gc.freeze()
+    log.debug("gc: %d objects frozen at start", gc.get_freeze_count())
+
+
 def run(args: argparse.Namespace) -> int:
     import logging
     import signal
@@ -95,4 +108,5 @@ def run(args: argparse.Namespace) -> int:
         except Exception as exc2:  # partial start: best effort
             log.debug("shutdown after failed start: %r", exc2)
         return 1
+    freeze_startup_heap(log)
     return daemon.run()
