@@ -56,6 +56,36 @@ _SIGNATURES = [f"void({t}[:, ::1], float32[::1], int64[::1], float32[:, ::1], fl
 _products_kernel = kernel(_SIGNATURES, fastmath=True)(_products_py)  # compiled now (semslam_core/jit.py)
 
 
+def _pair_products_py(codes, scale, rows, qidx, qs, out):  # pragma: no cover (compiled)
+    """``out[p] = (codes[rows[p]] * scale[rows[p]]) . qs[qidx[p]]``: ``_products_py``'s inner loop for one pair at a
+    time, so each product is the same float32 value as there (tested)."""
+    d = codes.shape[1]
+    for p in range(rows.shape[0]):
+        r = rows[p]
+        c = codes[r]
+        q = qs[qidx[p]]
+        acc = np.float32(0.0)
+        for k in range(d):
+            acc += np.float32(c[k]) * q[k]
+        out[p] = acc * scale[r]
+
+
+_pair_products_kernel = kernel([f"void({t}[:, ::1], float32[::1], int64[::1], int64[::1], float32[:, ::1], "
+                                f"float32[::1])" for t in ("int16", "int8")], fastmath=True)(_pair_products_py)
+
+
+def pair_products(codes: np.ndarray, scale: np.ndarray, rows: np.ndarray, qidx: np.ndarray,
+                  qs: np.ndarray) -> np.ndarray:
+    """(len(rows),) float32 inner products of coded row ``rows[p]`` with query row ``qs[qidx[p]]``."""
+    rows = np.ascontiguousarray(rows, np.int64)
+    qidx = np.ascontiguousarray(qidx, np.int64)
+    qs = np.ascontiguousarray(np.asarray(qs, np.float32).reshape(-1, codes.shape[1]))
+    out = np.empty(len(rows), np.float32)
+    if len(rows):
+        _pair_products_kernel(codes, scale, rows, qidx, qs, out)
+    return out
+
+
 def products(codes: np.ndarray, scale: np.ndarray, rows: np.ndarray, qs: np.ndarray) -> np.ndarray:
     """(len(rows), len(qs)) float32 inner products of the coded rows ``rows`` with the float query rows ``qs``."""
     rows = np.ascontiguousarray(rows, np.int64)
@@ -228,6 +258,36 @@ class DenseChannel:
             qn = np.linalg.norm(qs - mu[None, :], axis=1) + 1e-9
             s = num / (qn[:, None] * xn[None, :])
         return np.where(self._valid[rows][None, :], s, np.nan)
+
+    def scores_pairs(self, qs: np.ndarray, qidx: np.ndarray, rows: np.ndarray,
+                     span: np.ndarray | None = None) -> np.ndarray:
+        """``scores_many(qs, rows)[qidx, arange]``: the score of query vector ``qs[qidx[p]]`` against row
+        ``rows[p]`` for each pair only (the sequence windows read a few stored frames per robot frame, not all of
+        them for every frame); rows without a vector NaN, not scored. The same values to the bit: coded rows through
+        ``_products_py``'s loop one pair at a time and the centring through the same float32 operations; float32
+        rows (BLAS, whose sums depend on the shapes) through one ``scores_many`` over ``span`` (sorted, holding
+        every row asked for; default: their union)."""
+        qs = np.asarray(qs, np.float32).reshape(-1, self.dim)
+        qidx, rows = np.asarray(qidx, np.int64), np.asarray(rows, np.int64)
+        if self.storage == "float32":
+            every = span if span is not None else np.unique(rows)
+            return self.scores_many(qs, every)[qidx, np.searchsorted(every, rows)]
+        out = np.full(len(rows), np.nan, np.float32)
+        ok = self._valid[rows]
+        r, j = rows[ok], qidx[ok]
+        xq = pair_products(self._x, self._scale, r, j, qs)
+        mu = self.mean
+        if mu is None:
+            out[ok] = xq
+            return out
+        every, at = np.unique(r, return_inverse=True)  # scores_many's centring, pair by pair
+        xm = pair_products(self._x, self._scale, every, np.zeros(len(every), np.int64), mu[None, :])
+        mm = float(mu @ mu)
+        qm = qs @ mu
+        xn = np.sqrt(np.maximum(1.0 - 2.0 * xm + mm, 1e-12))
+        qn = np.linalg.norm(qs - mu[None, :], axis=1) + 1e-9
+        out[ok] = (xq - qm[j] - xm[at] + mm) / (qn[j] * xn[at])
+        return out
 
     def all_scores(self, q: np.ndarray) -> np.ndarray | None:
         """Scores of every row (invalid rows: -inf) when the channel is exact (below ``exact_limit``), else None."""

@@ -319,7 +319,9 @@ class RevisitDetector:
     def sequence_scores(self, rows: np.ndarray, history: SequenceHistory) -> np.ndarray:
         """Best-diagonal score (sequence_matching) of each candidate row over the frames in ``history``: the
         z-scores of the sequence channel between the robot's recent frames and the stored frames leading up to the
-        row on its robot's route; NaN where too few pairs exist."""
+        row on its robot's route; NaN where too few pairs exist. Only the pairs some diagonal reads are scored
+        (frame ``l`` against the stored frames ``offsets[:, l]`` ranks back: ~2 of a window's ~12 per frame), so
+        far-apart candidates of a large map cost ~4x fewer products than their whole windows."""
         c = self.config
         offs = diagonal_offsets(c.sequence.velocities, c.sequence.length)
         width = int(offs.max()) + 1
@@ -327,19 +329,26 @@ class RevisitDetector:
         wrows = self.index.rows_at(np.repeat(self.index.robot_of(rows)[:, None], width, axis=1),
                                    window_ranks(self.index.rank_of(rows), width))  # (K, W) stored rows or -1
         frames = list(history.frames)
-        have = [i for i, f in enumerate(frames) if f[0] is not None]
+        have = np.array([i for i, f in enumerate(frames) if f[0] is not None], np.int64)
         found = wrows >= 0
-        if not have or not found.any():
+        if not len(have) or not found.any():
             return np.full(len(rows), np.nan)
-        uniq, pos = np.unique(wrows[found], return_inverse=True)
-        q = np.stack([frames[i][0] for i in have])
-        mean = np.array([frames[i][1] for i in have])[:, None]
-        std = np.array([frames[i][2] for i in have])[:, None]
-        z = np.full((len(frames), len(uniq)), np.nan)
-        z[have] = (self.index.dense(c.sequence_channel).scores_many(q, uniq) - mean) / std
-        col = np.zeros(wrows.shape, np.int64)
-        col[found] = pos
-        windows = np.where(found[:, None, :], z[:, col].transpose(1, 0, 2), np.nan)  # (K, L, W)
+        # the (frame, window column) pairs some diagonal reads: frame i against the columns offs[:, i]
+        combo = np.unique(np.arange(len(have))[None, :] * width + offs[:, have])
+        ph, cf = combo // width, combo % width  # position in ``have``, column
+        pick = wrows[:, cf]  # (K, P) stored rows or -1
+        ok = pick >= 0
+        key, inv = np.unique((np.broadcast_to(ph, pick.shape)[ok] * self.index.n + pick[ok]), return_inverse=True)
+        qh, qr = key // self.index.n, key % self.index.n  # each (frame, stored row) pair once
+        dense = self.index.dense(c.sequence_channel)
+        s = dense.scores_pairs(np.stack([frames[i][0] for i in have.tolist()]), qh, qr,
+                               np.unique(wrows[found]) if dense.storage == "float32" else None)
+        mean = np.array([frames[i][1] for i in have.tolist()])
+        std = np.array([frames[i][2] for i in have.tolist()])
+        z = (s - mean[qh]) / std[qh]
+        windows = np.full((len(rows), len(frames), width), np.nan)  # (K, L, W), NaN where no diagonal reads
+        kk = np.broadcast_to(np.arange(len(rows))[:, None], pick.shape)[ok]
+        windows[kk, have[np.broadcast_to(ph, pick.shape)[ok]], np.broadcast_to(cf, pick.shape)[ok]] = z[inv]
         return diagonal_scores(windows, offs, c.sequence.min_frames)[0]
 
     def sequence_evidence(self, rows: np.ndarray, history: SequenceHistory) -> np.ndarray:
