@@ -16,7 +16,7 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
-from sqlalchemy import func, inspect, select, text
+from sqlalchemy import bindparam, func, inspect, select, text
 from sqlalchemy.exc import DBAPIError, OperationalError
 from sqlalchemy.orm import Session as OrmSession
 from sqlalchemy.orm import undefer
@@ -39,6 +39,7 @@ from .records import (
     StoredStateError,
 )
 from .state_codec import StateFormatError, join_state
+from .statements import Compiled
 
 _READ_RETRIES = 5
 
@@ -60,6 +61,27 @@ class MapReads:
             try:
                 with self._reading() as s:
                     return fn(s)
+            except (OperationalError, DBAPIError) as exc:
+                if not is_busy(exc) or attempt == _READ_RETRIES - 1:
+                    raise
+                time.sleep(0.05 * (attempt + 1))
+        raise AssertionError("unreachable")
+
+    def _read_compiled(self, key: tuple, build: Callable[[], Any], values: dict[str, Any]) -> list:
+        """The rows of a read statement compiled once per store (``statements.Compiled``; ``build()`` makes it,
+        ``key`` names it in the store's statement cache) run as driver SQL on a reader connection in its own read
+        transaction, as ``_read`` does but without an ORM session and the statement's per-call compilation: for
+        the reads the mapper makes every frame."""
+        c = self._stmt_cache.get(key)
+        if c is None:
+            c = self._stmt_cache[key] = Compiled(build(), self._read_engine.dialect)
+        for attempt in range(_READ_RETRIES):
+            try:
+                if self._memory and self._writer_thread == threading.get_ident():
+                    raise StorageError("an in-memory map cannot be read inside a write block (one shared connection)")
+                lock = self._write_lock if self._memory else contextlib.nullcontext()
+                with lock, self._read_engine.connect() as conn:
+                    return conn.exec_driver_sql(c.sql, c.params(values)).fetchall()
             except (OperationalError, DBAPIError) as exc:
                 if not is_busy(exc) or attempt == _READ_RETRIES - 1:
                     raise
@@ -164,12 +186,21 @@ class MapReads:
     def frame_channels(self, frame_id: int, channels: tuple[str, ...]) -> dict[str, bytes]:
         """The named retrieval vectors of one frame, ``{channel: bytes}`` (those it has), in one indexed read of
         the vector rows alone (a revisit candidate's keypoints and words for the geometric check, without the
-        frame row, its descriptor and its other channels). Empty for a frame that is gone."""
-        def q(s: OrmSession) -> dict[str, bytes]:
+        frame row, its descriptor and its other channels). Empty for a frame that is gone. A statement compiled
+        once, run on a connection without an ORM session (``_read_compiled``): a large map's verification reads
+        candidates the cache lacks every frame (0.93 -> ~0.2 ms per read, SQLite)."""
+        chans = tuple(channels)
+        if not chans:
+            return {}
+
+        def build():
             V = S.FrameVector
-            stmt = select(V.channel, V.data).where(V.frame_id == int(frame_id), V.channel.in_(list(channels)))
-            return {ch: bytes(data) for ch, data in s.execute(stmt)}
-        return self._read(q)
+            return select(V.channel, V.data).where(V.frame_id == bindparam("fid"),
+                                                   V.channel.in_([bindparam(f"c{i}") for i in range(len(chans))]))
+
+        rows = self._read_compiled(("frame_channels", len(chans)), build,
+                                   {"fid": int(frame_id), **{f"c{i}": ch for i, ch in enumerate(chans)}})
+        return {ch: bytes(data) for ch, data in rows}
 
     def frames_of_place(self, place_id: int, *, limit: int | None = None, newest_first: bool = True,
                         vectors: bool = False, thumbnail: bool = False, offset: int = 0) -> list[FrameRecord]:

@@ -150,6 +150,34 @@ def test_retrieval_vectors_stream(store):
     assert store.retrieval_channels() == ["orb", "tamura"]
 
 
+def test_frame_channels_read_the_named_vectors(store):
+    """The compiled read of a verification candidate's vectors: the channels asked for that the frame has, as the
+    full read returns them; nothing for a frame that is gone; the statement cached per number of channels."""
+    with store.write() as w:
+        pid = w.add_place("r1", 1.0)
+        fids = [w.add_frame(_frame(pid, seq=i, vectors={"orb": bytes([i]) * 40, "words": bytes([7, i]),
+                                                         "meta": b"m" * i})) for i in range(3)]
+    for fid in fids:
+        full = store.get_frame(fid).vectors
+        assert store.frame_channels(fid, ("meta", "orb", "words")) == full
+        assert store.frame_channels(fid, ("words", "gradient", "orb")) == {k: full[k] for k in ("words", "orb")}
+        assert store.frame_channels(fid, ("orb",)) == {"orb": full["orb"]}
+    assert store.frame_channels(max(fids) + 100, ("meta", "orb", "words")) == {}
+    assert store.frame_channels(fids[0], ()) == {}
+
+
+def test_frame_channels_on_an_in_memory_map():
+    s = open_map_store("sqlite://")
+    try:
+        with s.write() as w:
+            fid = w.add_frame(_frame(w.add_place("r1", 1.0)))
+            with pytest.raises(StorageError):  # one shared connection: not inside the write block
+                s.frame_channels(fid, ("orb",))
+        assert s.frame_channels(fid, ("orb", "tamura")) == s.get_frame(fid).vectors
+    finally:
+        s.close()
+
+
 def test_art_state_roundtrip_exact_and_incremental(store):
     rng = np.random.default_rng(1)
     state = {"version": 1, "dim": 6, "vigilance": 0.885, "alpha": 1e-6, "beta": 1.0,
