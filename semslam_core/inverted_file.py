@@ -1,8 +1,12 @@
 """Inverted file of the sparse retrieval channels (visual words, ART layout terms; beyond the thesis): tf-idf scores
 of a query against every stored row, summed by a numba kernel over the postings of the query's own terms only.
 
-Per term, the rows that hold it and their tf weights in two growable C arrays (``array.array``: adding a row
-appends to its own terms' postings only, 8 bytes per posting, never a merge). A query hands the kernel the
+Per term, the rows that hold it in one growable C array (``array.array`` of uint32, created when the term is first
+used: adding a row appends to its own terms' postings only, never a merge). A posting is 4 bytes (issue 16,
+memory; it was an int32 row and a float32 tf, 8 bytes): ``row << 8 | count``, the row's count of the term (1..255;
+0: more, its tf is in a small side table), and each row's norm (float32) is kept once; the kernel computes the tf
+as ``float32(count) / norm``, the very float32 division the previous representation stored, so scores are the same
+to the bit. Rows are 24-bit: a channel holds up to 2^24 rows. A query hands the kernel the
 addresses of its terms' arrays (no gather of the postings into one array first: that copy cost more than the
 sums), the kernel adds them into a reused float32 buffer and takes the allowed rows' statistics and top k (a size-k
 heap) from the rows its postings touched (all rows when the postings outnumber them), so nothing of size n is
@@ -42,8 +46,24 @@ def _pointer(dtype):
     return cast
 
 
-_int32_at = _pointer(types.int32)
-_float32_at = _pointer(types.float32)
+_uint32_at = _pointer(types.uint32)
+
+ROW_BITS = 24  # a posting: row << 8 | count
+MAX_ROWS = 1 << ROW_BITS
+MAX_COUNT = 255  # a higher count is posted as 0, its tf kept in the channel's side table
+
+
+@_njit()
+def _wide_tf(keys, tfs, key):  # pragma: no cover (compiled)
+    """The tf of (term << 32 | row) ``key`` in the sorted side table of counts above MAX_COUNT."""
+    lo, hi = 0, keys.shape[0]
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if keys[mid] < key:
+            lo = mid + 1
+        else:
+            hi = mid
+    return tfs[lo]
 
 
 @_njit()
@@ -80,11 +100,23 @@ def _heap_push(hv, hr, size, k, v, r):  # pragma: no cover (compiled)
     return size
 
 
+@_njit(inline="always")
+def _posting(v, q, norm, wide_keys, wide_tf, high):  # pragma: no cover (compiled)
+    """(row, tf * q) of posting ``v`` of a term whose id is ``high >> 32``: tf = float32(count) / norm[row], the
+    float32 division ``SparseChannel._weights`` makes, or the side table's tf for a count above MAX_COUNT."""
+    r = np.int64(v >> 8)
+    c = v & 255
+    tf = np.float32(np.float32(c) / norm[r]) if c else _wide_tf(wide_keys, wide_tf, high | r)
+    return r, np.float32(tf * q)
+
+
 @_njit("void(int64[::1], int64[::1], int64[::1], float32[::1], float32[::1], int64, int32[::1], int64[::1], "
-       "int64, int64[::1], float64[::1])")
-def _search(rows_at, tf_at, df, qv, acc, n, touched, excluded, k, top, out):  # pragma: no cover (compiled)
-    """acc[d] = sum_t qv_t tf_d(t) over the query's terms, term t's ``df[t]`` postings at the addresses
-    ``rows_at[t]`` / ``tf_at[t]`` (float32, in term order: the scipy product's sums),
+       "int64, int64[::1], float64[::1], float32[::1], int64[::1], float32[::1])")
+def _search(post_at, terms, df, qv, acc, n, touched, excluded, k, top, out, norm, wide_keys,
+            wide_tf):  # pragma: no cover (compiled)
+    """acc[d] = sum_t qv_t tf_d(t) over the query's terms, term ``terms[t]``'s ``df[t]`` postings at the address
+    ``post_at[t]`` (row << 8 | count; tf = float32(count) / norm[row], count 0: the side table ``wide_keys`` /
+    ``wide_tf``; float32, in term order: the scipy product's sums),
     then the excluded rows zeroed; over the allowed rows with a score: count, sum, sum of squares (float64) and
     the top ``k`` rows into ``top``. ``touched`` (len >= the postings, or len 0: scan all n rows instead) collects
     the rows the postings reached. out = [touched count or -1, allowed scored rows, excluded scored rows, kept,
@@ -93,20 +125,20 @@ def _search(rows_at, tf_at, df, qv, acc, n, touched, excluded, k, top, out):  # 
     m = 0
     for j in range(qv.shape[0]):
         q = qv[j]
-        p_rows = numba.carray(_int32_at(rows_at[j]), (df[j],))
-        p_tf = numba.carray(_float32_at(tf_at[j]), (df[j],))
+        post = numba.carray(_uint32_at(post_at[j]), (df[j],))
+        high = np.int64(terms[j]) << 32
         if track:
             for i in range(df[j]):
-                p = p_tf[i] * q
+                r, p = _posting(post[i], q, norm, wide_keys, wide_tf, high)
                 if p > 0:  # (a zero product would leave the row unscored: no second entry in ``touched``)
-                    r = p_rows[i]
                     if acc[r] == 0:
                         touched[m] = r
                         m += 1
                     acc[r] += p
         else:
             for i in range(df[j]):
-                acc[p_rows[i]] += p_tf[i] * q
+                r, p = _posting(post[i], q, norm, wide_keys, wide_tf, high)
+                acc[r] += p
     hit_ex = 0
     for i in range(excluded.shape[0]):
         r = excluded[i]
@@ -177,70 +209,111 @@ class SparseChannel:
     def __init__(self, max_df: float = 0.05):
         self.max_df = max_df  # terms in more than this share of the rows are stop words: skipped by queries
         self.n = 0
-        self._rows: list[array] = []  # term -> rows holding it (int32, ascending)
-        self._tf: list[array] = []  # term -> tf_d(t) of each of those rows (float32)
+        self._post: list[array | None] = []  # term -> its postings, row << 8 | count (uint32, rows ascending)
         self._df = np.zeros(0, np.int64)
+        self._norm = np.zeros(1024, np.float32)  # row -> the L2 norm of its counts (float32)
+        self._wide_keys = np.zeros(0, np.int64)  # term << 32 | row of the postings with a count > MAX_COUNT, sorted
+        self._wide_tf = np.zeros(0, np.float32)  # ... and their tf
         self._buffers: list[np.ndarray] = []  # free score buffers (float32, zero)
         self._lock = threading.Lock()  # adds vs a query's array addresses
 
     @staticmethod
-    def _weights(terms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(unique terms, L2-normalised counts as float32) of a bag of terms (negative ids ignored)."""
+    def _counts(terms: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.float32]:
+        """(unique terms, their counts, the float32 L2 norm of the counts) of a bag of terms (negative ids
+        ignored)."""
         t = np.asarray(terms, np.int64)
         t = t[t >= 0]
         if len(t) == 0:
-            return t, np.zeros(0, np.float32)
+            return t, np.zeros(0, np.int64), np.float32(0)
         u, c = np.unique(t, return_counts=True)
-        w = c.astype(np.float32)
-        return u, w / np.float32(np.linalg.norm(w))
+        return u, c, np.float32(np.linalg.norm(c.astype(np.float32)))
 
-    def _grow(self, top_term: int) -> None:
+    @classmethod
+    def _weights(cls, terms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(unique terms, L2-normalised counts as float32) of a bag of terms (negative ids ignored)."""
+        u, c, norm = cls._counts(terms)
+        if len(u) == 0:
+            return u, np.zeros(0, np.float32)
+        return u, c.astype(np.float32) / norm
+
+    def _grow(self, top_term: int, rows: int) -> None:
+        """Room for terms below ``top_term`` (their arrays made when first used) and ``rows`` more rows."""
         if top_term > len(self._df):
-            new = max(top_term, 2 * len(self._df)) - len(self._df)
-            self._df = np.concatenate([self._df, np.zeros(new, np.int64)])
-            self._rows.extend(array("i") for _ in range(new))
-            self._tf.extend(array("f") for _ in range(new))
+            self._df = np.concatenate([self._df, np.zeros(max(top_term, 2 * len(self._df)) - len(self._df), np.int64)])
+        if len(self._post) < top_term:
+            self._post.extend([None] * (top_term - len(self._post)))
+        need = self.n + rows
+        if need > MAX_ROWS:
+            raise OverflowError(f"a sparse channel holds at most {MAX_ROWS} rows")
+        if need > len(self._norm):
+            norm = np.zeros(max(need, 2 * len(self._norm)), np.float32)
+            norm[: self.n] = self._norm[: self.n]
+            self._norm = norm
+
+    def _postings(self, t: int) -> array:
+        a = self._post[t]
+        if a is None:
+            a = self._post[t] = array("I")
+        return a
+
+    def _widen(self, keys: np.ndarray, tfs: np.ndarray) -> None:
+        """Counts above MAX_COUNT (rare: a term more than 255 times in one row): their exact tf by key."""
+        k = np.concatenate([self._wide_keys, keys])
+        order = np.argsort(k, kind="stable")
+        self._wide_keys, self._wide_tf = k[order], np.concatenate([self._wide_tf, tfs])[order]
 
     def add(self, terms: np.ndarray) -> int:
-        u, w = self._weights(terms)
+        got = self._counts(terms)
         with self._lock:
-            return self._add(u, w)
+            return self._add(*got)
 
-    def _add(self, u: np.ndarray, w: np.ndarray) -> int:
+    def _add(self, u: np.ndarray, c: np.ndarray, norm: np.float32) -> int:
         row = self.n
+        self._grow(int(u[-1]) + 1 if len(u) else 0, 1)
         if len(u):
-            self._grow(int(u[-1]) + 1)
             self._df[u] += 1
-        rows, tf = self._rows, self._tf
-        for t, wt in zip(u.tolist(), w.tolist(), strict=True):  # this row's terms, not the stored rows
-            rows[t].append(row)
-            tf[t].append(wt)
+            self._norm[row] = norm
+            wide = c > MAX_COUNT
+            if wide.any():
+                self._widen((u[wide] << 32) | row, c[wide].astype(np.float32) / norm)
+            posts = ((np.int64(row) << 8) | np.where(wide, 0, c)).tolist()
+            for t, v in zip(u.tolist(), posts, strict=True):  # this row's terms, not the stored rows
+                self._postings(t).append(v)
         self.n += 1
         return row
 
     def bulk_add(self, rows_terms: list[np.ndarray]) -> None:
         """Add many rows at once (rebuilding the index from stored vectors): postings sorted by term in one go."""
-        tfs = [self._weights(t) for t in rows_terms]
+        counts = [self._counts(t) for t in rows_terms]
         with self._lock:
-            self._bulk_add(tfs)
+            self._bulk_add(counts)
 
-    def _bulk_add(self, tfs: list[tuple[np.ndarray, np.ndarray]]) -> None:
-        lengths = np.array([len(u) for u, _ in tfs], np.int64)
+    def _bulk_add(self, counts: list[tuple[np.ndarray, np.ndarray, np.float32]]) -> None:
+        lengths = np.array([len(u) for u, _, _ in counts], np.int64)
+        self._grow(max((int(u[-1]) + 1 for u, _, _ in counts if len(u)), default=0), len(counts))
+        self._norm[self.n : self.n + len(counts)] = [nrm for _, _, nrm in counts]
         if lengths.sum():
-            terms = np.concatenate([u for u, _ in tfs])
-            weights = np.concatenate([w for _, w in tfs])
-            rows = np.repeat(np.arange(self.n, self.n + len(tfs), dtype=np.int32), lengths)
-            self._grow(int(terms.max()) + 1)
+            terms = np.concatenate([u for u, _, _ in counts])
+            c = np.concatenate([c for _, c, _ in counts])
+            rows = np.repeat(np.arange(self.n, self.n + len(counts), dtype=np.int64), lengths)
+            wide = c > MAX_COUNT
+            if wide.any():
+                self._widen((terms[wide] << 32) | rows[wide], c[wide].astype(np.float32) / self._norm[rows[wide]])
+            posts = ((rows << 8) | np.where(wide, 0, c)).astype(np.uint32)
             order = np.argsort(terms, kind="stable")  # stable: rows stay ascending within a term
-            terms, rows, weights = terms[order], rows[order], weights[order]
+            terms, posts = terms[order], posts[order]
             starts = np.flatnonzero(np.r_[True, terms[1:] != terms[:-1]])
             ends = np.r_[starts[1:], len(terms)]
             for s0, e0 in zip(starts.tolist(), ends.tolist(), strict=True):  # one step per distinct term
                 t = int(terms[s0])
-                self._rows[t].frombytes(rows[s0:e0].tobytes())
-                self._tf[t].frombytes(weights[s0:e0].tobytes())
+                self._postings(t).frombytes(posts[s0:e0].tobytes())
                 self._df[t] += e0 - s0
-        self.n += len(tfs)
+        self.n += len(counts)
+
+    def nbytes(self) -> int:
+        """Bytes of the postings held (their arrays' capacity included) and the per-row norms."""
+        return (sum(a.buffer_info()[1] * a.itemsize for a in self._post if a is not None) + self._norm.nbytes
+                + self._df.nbytes + self._wide_keys.nbytes + self._wide_tf.nbytes)
 
     def _query_weights(self, terms: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         """(query terms that are no stop word, their ``tf_q idf^2 / ||tf_q idf||``), None without a known term."""
@@ -279,9 +352,9 @@ class SparseChannel:
         ts = u.tolist()
         excluded = np.ascontiguousarray(excluded, np.int64)
         with self._lock:
-            rows_at = np.array([self._rows[t].buffer_info()[0] for t in ts], np.int64)
-            tf_at = np.array([self._tf[t].buffer_info()[0] for t in ts], np.int64)
-            _search(rows_at, tf_at, df, qv, acc, self.n, touched, excluded, int(k), top, out)
+            post_at = np.array([self._post[t].buffer_info()[0] for t in ts], np.int64)
+            _search(post_at, u, df, qv, acc, self.n, touched, excluded, int(k), top, out, self._norm,
+                    self._wide_keys, self._wide_tf)
         m = int(out[0])
         return SparseHits(self, acc, touched[:m] if m >= 0 else None, self.n, int(out[1]), int(out[2]),
                           float(out[4]), float(out[5]), top[: int(out[3])])

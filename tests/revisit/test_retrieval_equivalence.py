@@ -213,3 +213,37 @@ def test_sparse_kernel_releases_the_gil_and_concurrent_queries_and_adds_stay_exa
             np.testing.assert_array_equal(a, b)
             answered += 1
     assert answered >= 10
+
+
+def test_compact_postings_keep_counts_above_255_and_the_scores_to_the_bit(monkeypatch):
+    """A posting is 4 bytes (row << 8 | count, the tf recomputed from the row's float32 norm): counts above 255 go
+    to the side table, rows with no term, incremental and bulk adds all give the reference's scores bit for bit."""
+    from semslam_core import inverted_file
+
+    rng = np.random.default_rng(3)
+    docs = _zipf_docs(rng, 300, 200, 1, 60)
+    docs[5] = np.concatenate([np.full(300, 7), np.full(256, 11), docs[5]])  # counts 300+ and 256+ of two terms
+    docs[9] = np.zeros(0, np.int64)  # no term
+    docs[200] = np.concatenate([np.full(1000, 7), docs[200]])
+    ch, bulk, want = SparseChannel(), SparseChannel(), ReferenceSparse()
+    bulk.bulk_add(docs[:250])
+    for d in docs[:250]:
+        ch.add(d)
+    for d in docs[:250]:
+        want.add(d)
+    for d in docs[250:]:
+        for c in (ch, bulk, want):
+            c.add(d)
+    assert ch._wide_keys.tolist() == bulk._wide_keys.tolist() == [(7 << 32) | 5, (7 << 32) | 200, (11 << 32) | 5]
+    for q in [docs[5][:600], docs[200][:50], np.array([7, 11, 3]), *docs[10:40]]:
+        a, b, c = ch.scores(q), bulk.scores(q), want.scores(q)
+        assert (a is None) == (c is None) and (b is None) == (c is None)
+        if c is not None:
+            np.testing.assert_array_equal(a, c)
+            np.testing.assert_array_equal(b, c)
+    postings = sum(len(set(d.tolist()) - {-1}) for d in docs)
+    assert sum(len(a) * a.itemsize for a in ch._post if a is not None) == 4 * postings
+    monkeypatch.setattr(inverted_file, "MAX_ROWS", ch.n + 1)
+    ch.add(docs[0])
+    with pytest.raises(OverflowError):
+        ch.add(docs[0])
