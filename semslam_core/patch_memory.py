@@ -21,11 +21,18 @@ What is kept, exactly:
 
 ``put`` restores a stored record (it also becomes the category's only candidate); the candidates and running means
 of a restarted process start again from there.
+
+A candidate still kept ``compress_after`` updates after it arrived is held PNG-encoded (``PatchRecord.keep_png``:
+lossless, ~1.8x fewer bytes on 80x96 colour patches; issue 16, memory): most candidates are replaced within a few
+frames and are never encoded, the ones of categories no description uses stay for good. The PNG is the one the
+mapper stores when the candidate becomes a record (``PatchRecord.png``), so nothing is encoded twice.
 """
 
 from __future__ import annotations
 
 import base64
+import weakref
+from collections import deque
 
 import cv2
 import numpy as np
@@ -41,7 +48,7 @@ class PatchRecord:
     or not at all (``drop_pixels``: read back through a loader when asked for, e.g. from the map); ``pixels``
     decodes / loads them then."""
 
-    __slots__ = ("category", "signature", "_pixels", "_png", "_load", "distance", "source")
+    __slots__ = ("category", "signature", "_pixels", "_png", "_load", "distance", "source", "__weakref__")
 
     def __init__(self, category: int, signature: np.ndarray, pixels: np.ndarray, distance: float, source: object):
         self.category, self.signature, self.distance, self.source = category, signature, distance, source
@@ -99,10 +106,13 @@ class PatchRecord:
 
 
 class PatchMemory:
-    def __init__(self, candidates: int = 1) -> None:
+    def __init__(self, candidates: int = 1, compress_after: int = 32) -> None:
         if int(candidates) < 1:
             raise ValueError(f"candidates must be >= 1, got {candidates}")
         self.candidates = int(candidates)
+        self.compress_after = int(compress_after)  # updates a kept candidate waits to be held as PNG (0: never)
+        self._updates = 0
+        self._fresh: deque[tuple[int, weakref.ref]] = deque()  # (update it arrived at, candidate), oldest first
         self._records: dict[int, PatchRecord] = {}
         self._pool: dict[int, list[PatchRecord]] = {}  # closest to the current mean first
         self._sums = np.zeros((0, 0), dtype=np.float64)
@@ -153,6 +163,7 @@ class PatchMemory:
         ``patches``: (rows, cols, ph, pw[, C]) from ``patch_view`` or (P, ph, pw[, C]); ``used``: the categories
         whose record may change (None: all).
         """
+        self._settle()
         cats = np.asarray(categories, dtype=np.int64).reshape(-1)
         sig = np.asarray(signatures, dtype=np.float64)
         pix = np.asarray(patches)
@@ -198,9 +209,21 @@ class PatchMemory:
                 changed.append(c)
         return changed
 
-    @staticmethod
-    def _record(c, m, sig, pix, idx, dist, source) -> PatchRecord:
-        return PatchRecord(c, sig[idx[m]].copy(), np.array(pix[idx[m]], copy=True), float(dist[m]), source)
+    def _record(self, c, m, sig, pix, idx, dist, source) -> PatchRecord:
+        rec = PatchRecord(c, sig[idx[m]].copy(), np.array(pix[idx[m]], copy=True), float(dist[m]), source)
+        if self.compress_after > 0:
+            self._fresh.append((self._updates, weakref.ref(rec)))  # weak: a replaced candidate is freed now
+        return rec
+
+    def _settle(self) -> None:
+        """The candidates that arrived ``compress_after`` updates ago and are still kept with raw pixels: held as
+        PNG from now on (one encoding each; the replaced ones are let go)."""
+        self._updates += 1
+        due = self._updates - self.compress_after
+        while self._fresh and self._fresh[0][0] <= due:
+            r = self._fresh.popleft()[1]()
+            if r is not None and r._pixels is not None and any(x is r for x in self._pool.get(int(r.category), ())):
+                r.keep_png()
 
     def reconstruct(self, category_grid, patch_shape) -> np.ndarray:
         """Frame of best-fit patches laid out by ``category_grid`` (rows, cols); ``patch_shape`` = (ph, pw[, C]).

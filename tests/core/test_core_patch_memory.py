@@ -144,3 +144,41 @@ def test_a_record_without_pixels_loads_them_when_asked():
     rec.drop_pixels(lambda c: asked.append(c) or px)
     assert rec.nbytes == 0 and not rec.keep_png() and np.array_equal(rec.pixels, px) and asked == [2]
     assert rec.png() is not None and asked == [2, 2]
+
+
+def test_settled_candidates_are_held_as_png_with_the_same_pixels_and_state(monkeypatch):
+    """A candidate still kept ``compress_after`` updates after it arrived is held as PNG (fewer bytes); the
+    records, candidates and state are those of a memory that keeps raw pixels (compress_after=0: the oracle);
+    candidates replaced before are never encoded."""
+    from semslam_core import patch_memory
+
+    rng = np.random.default_rng(1)
+    yy, xx = np.mgrid[0:24, 0:20]
+    smooth = [np.stack([(yy * k) % 256, (xx * k) % 256, (yy + xx + k) % 256], axis=2).astype(np.uint8)
+              for k in range(1, 30)]
+    lazy, raw = PatchMemory(2, compress_after=3), PatchMemory(2, compress_after=0)
+    encoded = []
+    real = patch_memory.PatchRecord.keep_png
+
+    def spy(self, png=None):
+        encoded.append(self)
+        return real(self, png)
+
+    monkeypatch.setattr(patch_memory.PatchRecord, "keep_png", spy)
+    for i in range(40):
+        cats = rng.integers(0, 6, 8)
+        sig = rng.uniform(0, 1, (8, 3))
+        pix = np.stack([smooth[int(j)] for j in rng.integers(0, len(smooth), 8)])
+        used = set(rng.choice(6, 2, replace=False).tolist())
+        assert lazy.update(cats, sig, pix, f"f{i}", used=used) == raw.update(cats, sig, pix, f"f{i}", used=used)
+    monkeypatch.undo()
+    kept = {id(r) for pool in lazy._pool.values() for r in pool}
+    assert encoded and all(r._png is not None for r in encoded if id(r) in kept)
+    assert len(encoded) < 40 * 8  # not every arrival: the replaced ones were let go unencoded
+    assert lazy.candidate_bytes() < raw.candidate_bytes()
+    for c in range(6):
+        a, b = lazy.candidates_of(c), raw.candidates_of(c)
+        assert [(r.distance, r.source) for r in a] == [(r.distance, r.source) for r in b]
+        assert all(np.array_equal(x.pixels, y.pixels) and np.array_equal(x.signature, y.signature)
+                   for x, y in zip(a, b, strict=True))
+    assert json.dumps(lazy.to_state()) == json.dumps(raw.to_state())
