@@ -39,6 +39,7 @@ import argparse  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
+from array import array  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import cv2  # noqa: E402
@@ -92,7 +93,7 @@ class Yardstick:
 
     def __init__(self) -> None:
         self.orb = cv2.ORB_create(nfeatures=500)
-        self.cpu: list[float] = []
+        self.cpu = array("d")  # (no float object per call: the growth section measures RSS)
 
     def __call__(self, img: np.ndarray) -> float:
         c, t = time.thread_time(), time.perf_counter()
@@ -101,21 +102,23 @@ class Yardstick:
         return (time.perf_counter() - t) * 1e3
 
 
-def mapped(mapper, jpegs: list[bytes], orb: Yardstick | None = None, on_frame=None) -> dict[str, list[float]]:
-    """Every frame decoded + ``process_frame`` (and the yardstick on the same decoded frame, right after)."""
-    timings: dict[str, list[float]] = {s: [] for s in (*STAGES, "orb", "cpu")}
+def mapped(mapper, jpegs: list[bytes], orb: Yardstick | None = None, on_frame=None) -> dict[str, np.ndarray]:
+    """Every frame decoded + ``process_frame`` (and the yardstick on the same decoded frame, right after). The
+    timings go into arrays allocated before the first frame, so the growth section's RSS is the mapper's own."""
+    names = (*STAGES, "orb", "cpu")
+    timings = {s: np.full(len(jpegs) if s != "orb" or orb is not None else 0, np.nan) for s in names}
     for i, b in enumerate(jpegs):
         c, t = time.thread_time(), time.perf_counter()
         img = decode(b)
         dec = (time.perf_counter() - t) * 1e3
         out = mapper.process_frame("r1", img, i, float(i))
-        timings["cpu"].append((time.thread_time() - c) * 1e3)  # this thread's CPU time: decode + process_frame
+        timings["cpu"][i] = (time.thread_time() - c) * 1e3  # this thread's CPU time: decode + process_frame
         for s in STAGES[1:-1]:
-            timings[s].append(out.timings_ms.get(s, float("nan")))
-        timings["decode"].append(dec)
-        timings["total"].append(dec + out.timings_ms["total"])
+            timings[s][i] = out.timings_ms.get(s, float("nan"))
+        timings["decode"][i] = dec
+        timings["total"][i] = dec + out.timings_ms["total"]
         if orb is not None:
-            timings["orb"].append(orb(img))
+            timings["orb"][i] = orb(img)
         if on_frame is not None:
             on_frame(i, out)
     return timings
