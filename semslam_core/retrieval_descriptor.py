@@ -117,7 +117,7 @@ class FeatureExtractor:
         kps, des = self._orb.detectAndCompute(up, None)
         if des is None or not kps:
             return Features.empty()
-        pts = np.array([k.pt for k in kps], np.float32) / np.float32(scale)
+        pts = cv2.KeyPoint_convert(kps) / np.float32(scale)  # (n, 2) float32, the keypoints' pt
         return Features(pts, des)
 
     def gradient(self, image: np.ndarray) -> np.ndarray | None:
