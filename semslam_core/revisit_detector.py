@@ -148,6 +148,7 @@ class RevisitDetector:
         self._last_gradient: dict[str, np.ndarray | None] = {}
         self._moving: dict[str, deque[int]] = {}  # robot -> seqs of its last recent_window moving frames
         self._history: dict[str, SequenceHistory] = {}  # robot -> its recent moving frames (sequence scoring)
+        self._pairs: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}  # _diagonal_pairs by frames with a vector
         if c.sequence.length > 1 and self.index.dense(c.sequence_channel) is None:
             raise ValueError(f"sequence channel {c.sequence_channel!r}: not a dense channel of the index")
 
@@ -345,23 +346,31 @@ class RevisitDetector:
         found = wrows >= 0
         if not len(have) or not found.any():
             return np.full(len(rows), np.nan)
-        # the (frame, window column) pairs some diagonal reads: frame i against the columns offs[:, i]
-        combo = np.unique(np.arange(len(have))[None, :] * width + offs[:, have])
-        ph, cf = combo // width, combo % width  # position in ``have``, column
-        pick = wrows[:, cf]  # (K, P) stored rows or -1
-        ok = pick >= 0
-        key, inv = np.unique((np.broadcast_to(ph, pick.shape)[ok] * self.index.n + pick[ok]), return_inverse=True)
-        qh, qr = key // self.index.n, key % self.index.n  # each (frame, stored row) pair once
+        ph, cf = self._diagonal_pairs(offs, width, have)
+        kk, pp = np.nonzero(wrows[:, cf] >= 0)  # candidate, pair: the stored frame a diagonal reads exists
+        n = self.index.n
+        key, inv = np.unique(ph[pp] * n + wrows[kk, cf[pp]], return_inverse=True)
+        qh, qr = key // n, key % n  # each (frame, stored row) pair once
         dense = self.index.dense(c.sequence_channel)
         s = dense.scores_pairs(np.stack([frames[i][0] for i in have.tolist()]), qh, qr,
                                np.unique(wrows[found]) if dense.storage == "float32" else None)
         mean = np.array([frames[i][1] for i in have.tolist()])
         std = np.array([frames[i][2] for i in have.tolist()])
-        z = (s - mean[qh]) / std[qh]
         windows = np.full((len(rows), len(frames), width), np.nan)  # (K, L, W), NaN where no diagonal reads
-        kk = np.broadcast_to(np.arange(len(rows))[:, None], pick.shape)[ok]
-        windows[kk, have[np.broadcast_to(ph, pick.shape)[ok]], np.broadcast_to(cf, pick.shape)[ok]] = z[inv]
+        windows[kk, have[ph[pp]], cf[pp]] = ((s - mean[qh]) / std[qh])[inv]
         return diagonal_scores(windows, offs, c.sequence.min_frames)[0]
+
+    def _diagonal_pairs(self, offs: np.ndarray, width: int, have: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The (frame, window column) pairs some diagonal reads, frame ``have[h]`` against the columns
+        ``offs[:, have[h]]``: (h, column) arrays, remembered per set of frames with a vector."""
+        key = tuple(have.tolist())
+        got = self._pairs.get(key)
+        if got is None:
+            if len(self._pairs) >= 64:  # frames without a vector are rare (near-black): a few patterns
+                self._pairs.clear()
+            combo = np.unique(np.arange(len(have))[None, :] * width + offs[:, have])
+            got = self._pairs[key] = (combo // width, combo % width)
+        return got
 
     def sequence_evidence(self, rows: np.ndarray, history: SequenceHistory) -> np.ndarray:
         c = self.config
