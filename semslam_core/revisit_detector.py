@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .fuzzy_inference import SimilarityFIS
+from .key_rows import KeyRows
 from .place_recognition import FilterConfig, TemporalFilter, evidence
 from .retrieval_descriptor import FeatureConfig, FeatureExtractor, Features, layout_terms
 from .retrieval_index import Allowed, ChannelWeights, Query, RetrievalIndex
@@ -141,8 +142,7 @@ class RevisitDetector:
         self.verifier = GeometricVerifier(c.geometry)
         self.fis = fis or SimilarityFIS()
         self.loader = loader
-        self.keys: list[int] = []
-        self._row_of: dict[int, int] = {}
+        self.keys = KeyRows()  # row -> key, key -> row (semslam_core.key_rows)
         self._cache: OrderedDict[int, tuple[Features, np.ndarray, SemanticDescriptor | None]] = OrderedDict()
         self._filters: dict[str, TemporalFilter] = {}
         self._last_gradient: dict[str, np.ndarray | None] = {}
@@ -178,17 +178,14 @@ class RevisitDetector:
     def add(self, robot_id: str, seq: int, key: int, vectors: KeyframeVectors) -> int:
         row = self.index.add(robot_id, seq, vectors.query())
         self.keys.append(int(key))
-        self._row_of[int(key)] = row
         self._remember(int(key), vectors.features, vectors.words, vectors.descriptor)
         return row
 
     def restore(self, robots: list[str], seqs: list[int], keys: list[int], queries: list[Query]) -> None:
         """Rebuild the index from stored vectors (keypoints come later through ``loader``)."""
-        base = len(self.keys)
         self.index.bulk_add(robots, seqs, queries)
-        for i, key in enumerate(keys):
+        for key in keys:
             self.keys.append(int(key))
-            self._row_of[int(key)] = base + i
 
     def _remember(self, key: int, feats: Features, words: np.ndarray, descriptor: SemanticDescriptor | None) -> None:
         self._cache[key] = (feats, words, descriptor)
@@ -198,13 +195,13 @@ class RevisitDetector:
 
     def forget(self, key: int) -> None:
         """The stored frame ``key`` is gone: never a candidate again."""
-        row = self._row_of.get(int(key))
+        row = self.keys.row_of(int(key))
         if row is not None:
             self.index.remove(row)
         self._cache.pop(int(key), None)
 
     def row_of(self, key: int) -> int | None:
-        return self._row_of.get(key)
+        return self.keys.row_of(key)
 
     # ---- scoring: retrieve (shared state) -> verify (pure, no lock needed) -> decide (shared state)
     def retrieve(self, vectors: KeyframeVectors, allowed: Allowed, extra_rows: np.ndarray | None = None,
@@ -396,8 +393,9 @@ class RevisitDetector:
                    verify_top: int | None = None) -> Retrieval:
         """``rank`` in three steps like ``detect``: ``begin_rank`` / ``verify`` / ``finish_rank``."""
         allowed = self.index.allowed(None, None, 0)
-        if exclude_key is not None and exclude_key in self._row_of:
-            allowed = allowed.without([self._row_of[exclude_key]])
+        row = self.keys.row_of(exclude_key) if exclude_key is not None else None
+        if row is not None:
+            allowed = allowed.without([row])
         return self.retrieve(vectors, allowed, None, verify_top, self.config.lookup_weights)
 
     def finish_rank(self, r: Retrieval, k: int = 5) -> Detection:

@@ -96,7 +96,7 @@ def test_bad_stored_state_is_a_clear_error_and_bad_keyframes_are_skipped(tmp_pat
             good = w.add_frame(FrameRecord(robot_id="r1", seq=3, stamp=3.0, place_id=pid, vectors={
                 "meta": b'{"robot": "r1", "seq": 3}', "gradient": b"\x00" * 12}))  # a 3-d gradient: left out
         m = Mapper(store, settings, owner="d1")
-        assert m.detector.keys == [good] and m.detector.index.gradient.valid[:1].tolist() == [False]
+        assert list(m.detector.keys) == [good] and m.detector.index.gradient.valid[:1].tolist() == [False]
         m.close()
         with store.write() as w:  # an ART state whose weights are not (n, 2 * dim)
             w.save_art_state({"version": 1, "dim": 3, "vigilance": 0.9, "alpha": 1e-6, "beta": 1.0,
