@@ -14,7 +14,6 @@ from __future__ import annotations
 
 from collections import OrderedDict, deque
 from collections.abc import Callable
-from concurrent.futures import Executor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -221,37 +220,26 @@ class RevisitDetector:
             stored.append(hit)
         return Retrieval(got.rows, got.fused.astype(np.float64), keys, stored)
 
-    def verify(self, vectors: KeyframeVectors, r: Retrieval, executor: Executor | None = None) -> None:
+    def verify(self, vectors: KeyframeVectors, r: Retrieval) -> None:
         """Geometric (and, when it weighs in, semantic) check of the retrieved candidates into ``r.inliers`` /
         ``r.semantic``; loads the keypoints the cache lacked through ``loader``. Touches no shared state of the
-        detector: may run outside the caller's lock. ``executor``: the candidates are checked on its threads (the
-        2-NN kernel and OpenCV's estimator release the GIL, so a lookup's checks overlap on the cores); the same
-        results as one by one."""
+        detector: may run outside the caller's lock."""
         c = self.config
         r.inliers = inl = np.zeros(len(r.rows), np.int64)
         r.semantic = sem = np.full(len(r.rows), np.nan)
-        loaded = np.zeros(len(r.keys), bool)
-
-        def check(i: int) -> None:
+        for i, key in enumerate(r.keys):  # a handful of candidates per frame, not the stored places
             stored = r.stored[i]
             if stored is None and self.loader is not None:
-                stored = r.stored[i] = self.loader(r.keys[i])
-                loaded[i] = stored is not None
+                stored = r.stored[i] = self.loader(key)
+                if stored is not None:
+                    r.loaded.append(i)
             if stored is None:
-                return
+                continue
             feats, words, desc = stored
             if len(vectors.features) and len(feats):
                 inl[i] = self.verifier.inliers(vectors.features, feats, vectors.words, words)
             if c.semantic_weight > 0 and vectors.descriptor is not None and desc is not None:
                 sem[i] = semantic_similarity(desc, vectors.descriptor, self.fis)  # only when it weighs in
-
-        if executor is not None and len(r.keys) > 1:
-            for _ in executor.map(check, range(len(r.keys))):  # re-raises a check's exception
-                pass
-        else:
-            for i in range(len(r.keys)):  # a handful of candidates per frame, not the stored places
-                check(i)
-        r.loaded.extend(np.flatnonzero(loaded).tolist())  # in candidate order, whichever thread loaded them
 
     def _evidence(self, r: Retrieval) -> np.ndarray:
         c = self.config

@@ -354,8 +354,6 @@ class ApiSettings(_Section):
                                      "beyond: 503 busy at once (each holds up to max_lookup_image_bytes)")
     lookup_workers: int = Field(2, ge=1, le=64, description="threads answering Zenoh lookups (the map queries have "
                                 "daemon.query_workers)")
-    lookup_verify_threads: int = Field(2, ge=1, le=16, description="threads a lookup's geometric checks of its "
-                                       "candidates run on (1: one after the other in the lookup's thread)")
     busy_retry_after_s: float = Field(1.0, gt=0.0, le=3600.0, description="Retry-After of a busy answer (s)")
     body_timeout_s: float = Field(10.0, gt=0.0, le=600.0, description="HTTP: a request body not complete after "
                                   "this long is refused with 408 (a trickling client holds an admission slot)")

@@ -36,7 +36,6 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import cv2
@@ -152,7 +151,6 @@ class Mapper:
         self._gone: set[int] = set()  # keyframes found deleted when loaded for verification
         self._robots: dict[str, _Robot] = {}
         self._descriptors: dict[int, SemanticDescriptor] = {}  # reference frame descriptors, by place
-        self._verify_pool: ThreadPoolExecutor | None = None  # lookups' geometric checks (_verify_executor)
         self._restored_rev = store.current_rev()  # read first: what restore_index reads is at least this
         self._last_restored = restore_index(store, self.codec, self.detector, self._place_of, self._foreign)
         self.follower: MapFollower | None = None
@@ -503,22 +501,12 @@ class Mapper:
                 vectors, exclude = self._lookup_vectors(prep), None
             # the geometric check only for the k candidates asked for (the fused retrieval order decides the rest)
             ret = self.detector.begin_rank(vectors, exclude_key=exclude, verify_top=max(int(k), 1))
-        self.detector.verify(vectors, ret, self._verify_executor())  # outside the lock
+        self.detector.verify(vectors, ret)  # outside the lock
         with self._lock:
             det = self.detector.finish_rank(ret, k=k)
             thr = self.rcfg.filter.threshold
             return [LookupCandidate(self._place_of.get(c.key, -1), c.key, c.score, c.score >= thr, c.margin)
                     for c in det.candidates]
-
-    def _verify_executor(self) -> ThreadPoolExecutor | None:
-        """Threads for a lookup's geometric checks (``api.lookup_verify_threads``; None: one thread)."""
-        n = int(getattr(getattr(self.settings, "api", None), "lookup_verify_threads", 1))
-        if n <= 1:
-            return None
-        with self._lock:
-            if self._verify_pool is None:
-                self._verify_pool = ThreadPoolExecutor(n, thread_name_prefix="semslam-verify")
-            return self._verify_pool
 
     def localizes(self, robot_id: str) -> bool:
         d = getattr(self.settings, "daemon", None)
@@ -559,8 +547,6 @@ class Mapper:
     def close(self) -> None:
         if self.follower is not None:
             self.follower.stop()
-        if self._verify_pool is not None:
-            self._verify_pool.shutdown(wait=False)
         with self._lock:
             sessions = [(rid, r.session_id) for rid, r in self._robots.items() if r.session_id is not None]
             if sessions:

@@ -279,32 +279,6 @@ def test_a_tracked_revisit_verifies_fewer_candidates():
     assert claims >= 18 and hits == claims
 
 
-def test_candidates_checked_on_threads_give_the_same_verdicts_and_loads():
-    """``verify`` with an executor (lookups' geometric checks on two threads): the same inliers, semantic scores
-    and loaded candidates (in candidate order) as one by one, cache misses loaded through ``loader`` included."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    frames, _ = two_traversals(16)
-    det = RevisitDetector()
-    stored = {}
-    for i, f in enumerate(frames[:16]):
-        v = det.describe(f)
-        det.add("r", i, i, v)
-        stored[i] = (v.features, v.words, v.descriptor)
-    det._cache.clear()  # every candidate is a miss: loaded by the loader, from any thread
-    det.loader = stored.get
-    with ThreadPoolExecutor(2) as pool:
-        for f in frames[16:]:
-            v = det.describe(f, learn=False)
-            one, two = det.begin_rank(v), det.begin_rank(v)
-            det.verify(v, one)
-            det.verify(v, two, pool)
-            assert len(one.keys) > 1 and one.inliers.any()
-            np.testing.assert_array_equal(two.inliers, one.inliers)
-            np.testing.assert_array_equal(two.semantic, one.semantic)
-            assert two.loaded == one.loaded == list(range(len(one.keys)))
-
-
 def test_standing_still_adds_no_evidence():
     frames, _ = two_traversals(24)
     det = RevisitDetector()
