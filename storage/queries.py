@@ -48,24 +48,37 @@ class MapReads:
     """The queries of a ``MapStore`` (see docs/contracts.md, "storage", reading)."""
 
     @contextlib.contextmanager
-    def _reading(self) -> Iterator[OrmSession]:
+    def _read_guard(self) -> Iterator[None]:
+        """Readers of an in-memory map share the writer's one connection: serialised with writes, never inside
+        a write block of the same thread."""
         if self._memory and self._writer_thread == threading.get_ident():
             raise StorageError("an in-memory map cannot be read inside a write block (one shared connection)")
-        lock = self._write_lock if self._memory else contextlib.nullcontext()
-        with lock, self._Read() as s:
+        with self._write_lock if self._memory else contextlib.nullcontext():
+            yield
+
+    @contextlib.contextmanager
+    def _reading(self) -> Iterator[OrmSession]:
+        with self._read_guard(), self._Read() as s:
             yield s
 
-    def _read(self, fn: Callable[[OrmSession], Any]) -> Any:
-        """Run ``fn`` in a read transaction; retry when SQLite reports busy past the busy timeout (WAL recovery)."""
+    @staticmethod
+    def _retrying(fn: Callable[[], Any]) -> Any:
+        """``fn()``, again when SQLite reports busy past the busy timeout (WAL recovery)."""
         for attempt in range(_READ_RETRIES):
             try:
-                with self._reading() as s:
-                    return fn(s)
+                return fn()
             except (OperationalError, DBAPIError) as exc:
                 if not is_busy(exc) or attempt == _READ_RETRIES - 1:
                     raise
                 time.sleep(0.05 * (attempt + 1))
         raise AssertionError("unreachable")
+
+    def _read(self, fn: Callable[[OrmSession], Any]) -> Any:
+        """Run ``fn`` in a read transaction; retry when SQLite reports busy past the busy timeout (WAL recovery)."""
+        def once() -> Any:
+            with self._reading() as s:
+                return fn(s)
+        return self._retrying(once)
 
     def _read_compiled(self, key: tuple, build: Callable[[], Any], values: dict[str, Any]) -> list:
         """The rows of a read statement compiled once per store (``statements.Compiled``; ``build()`` makes it,
@@ -75,18 +88,11 @@ class MapReads:
         c = self._stmt_cache.get(key)
         if c is None:
             c = self._stmt_cache[key] = Compiled(build(), self._read_engine.dialect)
-        for attempt in range(_READ_RETRIES):
-            try:
-                if self._memory and self._writer_thread == threading.get_ident():
-                    raise StorageError("an in-memory map cannot be read inside a write block (one shared connection)")
-                lock = self._write_lock if self._memory else contextlib.nullcontext()
-                with lock, self._read_engine.connect() as conn:
-                    return conn.exec_driver_sql(c.sql, c.params(values)).fetchall()
-            except (OperationalError, DBAPIError) as exc:
-                if not is_busy(exc) or attempt == _READ_RETRIES - 1:
-                    raise
-                time.sleep(0.05 * (attempt + 1))
-        raise AssertionError("unreachable")
+
+        def once() -> list:
+            with self._read_guard(), self._read_engine.connect() as conn:
+                return conn.exec_driver_sql(c.sql, c.params(values)).fetchall()
+        return self._retrying(once)
 
     def schema_version(self) -> int:
         return self._read(lambda s: s.scalar(select(func.max(S.SchemaVersion.version))))
