@@ -86,6 +86,14 @@ def pair_products(codes: np.ndarray, scale: np.ndarray, rows: np.ndarray, qidx: 
     return out
 
 
+def centred_cosine(xq, qm, xm, mm: float, qn):
+    """cos(x - mu, q - mu) of unit rows x from the products x.q (``xq``), q.mu (``qm``), x.mu (``xm``), mu.mu
+    (``mm``) and |q - mu| (``qn``), broadcast together: the centring without a centred copy of the rows, the same
+    float operations for one query (``row_scores``), several (``scores_many``) or pairs (``scores_pairs``)."""
+    xn = np.sqrt(np.maximum(1.0 - 2.0 * xm + mm, 1e-12))
+    return (xq - qm - xm + mm) / (qn * xn)
+
+
 def products(codes: np.ndarray, scale: np.ndarray, rows: np.ndarray, qs: np.ndarray) -> np.ndarray:
     """(len(rows), len(qs)) float32 inner products of the coded rows ``rows`` with the float query rows ``qs``."""
     rows = np.ascontiguousarray(rows, np.int64)
@@ -235,11 +243,8 @@ class DenseChannel:
     def _centred(q: np.ndarray, xq_xm: np.ndarray, mu: np.ndarray) -> np.ndarray:
         """cos(x - mu, q - mu) for unit rows x, from their products ``xq_xm`` = x @ [q, mu] (one pass over the
         rows, no centred copy)."""
-        mm = float(mu @ mu)
-        num = xq_xm[:, 0] - float(q @ mu) - xq_xm[:, 1] + mm
-        xn = np.sqrt(np.maximum(1.0 - 2.0 * xq_xm[:, 1] + mm, 1e-12))
-        qn = float(np.linalg.norm(q - mu)) + 1e-9
-        return (num / (xn * qn)).astype(np.float32)
+        return centred_cosine(xq_xm[:, 0], float(q @ mu), xq_xm[:, 1], float(mu @ mu),
+                              float(np.linalg.norm(q - mu)) + 1e-9).astype(np.float32)
 
     def scores_many(self, qs: np.ndarray, rows: np.ndarray) -> np.ndarray:
         """(len(qs), len(rows)) scores of several query vectors against some rows (centred like ``row_scores``),
@@ -252,11 +257,8 @@ class DenseChannel:
             s = self._products(rows, qs).T
         else:
             xq = self._products(rows, np.concatenate([qs, mu[None, :]]))  # (rows, len(qs) + 1)
-            mm = float(mu @ mu)
-            num = xq[:, :-1].T - (qs @ mu)[:, None] - xq[:, -1][None, :] + mm
-            xn = np.sqrt(np.maximum(1.0 - 2.0 * xq[:, -1] + mm, 1e-12))
             qn = np.linalg.norm(qs - mu[None, :], axis=1) + 1e-9
-            s = num / (qn[:, None] * xn[None, :])
+            s = centred_cosine(xq[:, :-1].T, (qs @ mu)[:, None], xq[:, -1][None, :], float(mu @ mu), qn[:, None])
         return np.where(self._valid[rows][None, :], s, np.nan)
 
     def scores_pairs(self, qs: np.ndarray, qidx: np.ndarray, rows: np.ndarray,
@@ -282,11 +284,8 @@ class DenseChannel:
             return out
         every, at = np.unique(r, return_inverse=True)  # scores_many's centring, pair by pair
         xm = pair_products(self._x, self._scale, every, np.zeros(len(every), np.int64), mu[None, :])
-        mm = float(mu @ mu)
-        qm = qs @ mu
-        xn = np.sqrt(np.maximum(1.0 - 2.0 * xm + mm, 1e-12))
         qn = np.linalg.norm(qs - mu[None, :], axis=1) + 1e-9
-        out[ok] = (xq - qm[j] - xm[at] + mm) / (qn[j] * xn[at])
+        out[ok] = centred_cosine(xq, (qs @ mu)[j], xm[at], float(mu @ mu), qn[j])
         return out
 
     def all_scores(self, q: np.ndarray) -> np.ndarray | None:
