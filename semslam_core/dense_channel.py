@@ -139,6 +139,11 @@ class DenseChannel:
     def valid(self) -> np.ndarray:
         return self._valid[: self.n]
 
+    @property
+    def exact(self) -> bool:
+        """Every row is scored (``all_scores``); False once past ``exact_limit`` (the HNSW graph)."""
+        return self._hnsw is None and self.n <= self.exact_limit
+
     def nbytes(self) -> int:
         """Bytes of the rows held (capacity included; the HNSW graph not)."""
         return self._x.nbytes + self._scale.nbytes + self._valid.nbytes
@@ -147,6 +152,12 @@ class DenseChannel:
         if self.storage == "float32":
             return self._x[a:b]
         return decode(self._x[a:b], self._scale[a:b])
+
+    def decoded(self, rows: np.ndarray) -> np.ndarray:
+        """(len(rows), dim) float32 of the stored rows ``rows`` (an index array)."""
+        if self.storage == "float32":
+            return self._x[rows]
+        return decode(self._x[rows], self._scale[rows])
 
     def _put(self, row: int, v: np.ndarray) -> None:
         if self.storage == "float32":
@@ -290,25 +301,33 @@ class DenseChannel:
 
     def all_scores(self, q: np.ndarray) -> np.ndarray | None:
         """Scores of every row (invalid rows: -inf) when the channel is exact (below ``exact_limit``), else None."""
-        if self._hnsw is not None or self.n > self.exact_limit:
+        if not self.exact:
             return None
         s = self.row_scores(q, slice(0, self.n))
         s[~self._valid[: self.n]] = -np.inf
         return s
 
-    def top(self, q: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray | None]:
-        """(top-k rows, None) by inner product (uncentred): exact below ``exact_limit`` rows, HNSW above.
-        Callers estimate score statistics from a sample of rows (``row_scores``)."""
+    def top(self, q: np.ndarray, k: int, excluded: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+        """(top-k rows, None) by inner product (uncentred) among the rows not in ``excluded`` (sorted unique rows):
+        exact below ``exact_limit`` rows, HNSW above (a filtered search: excluded rows are passed over in the graph,
+        never returned, so k rows come back however many are excluded). Callers take score statistics elsewhere
+        (``retrieval_index``)."""
         q = np.asarray(q, np.float32)
         kk = min(k, self.n)
         if kk <= 0:
             return np.zeros(0, np.int64), None
+        ex = np.zeros(0, np.int64) if excluded is None else np.asarray(excluded, np.int64)
         if self._hnsw is None:
             s = self._products(slice(0, self.n), q[None, :])[:, 0]
             s[~self._valid[: self.n]] = -np.inf
+            s[ex] = -np.inf
             idx = np.argpartition(-s, kk - 1)[:kk]
             idx = idx[np.argsort(-s[idx], kind="stable")]
             return idx[np.isfinite(s[idx])].astype(np.int64), None
-        _, idx = self._hnsw.search(q[None, :], kk)
+        params = None
+        if len(ex):  # O(excluded) to build (a hash set), not O(n)
+            params = faiss.SearchParametersHNSW(sel=faiss.IDSelectorNot(faiss.IDSelectorBatch(ex)),
+                                                efSearch=self.ef_search)
+        _, idx = self._hnsw.search(q[None, :], kk, params=params)
         idx = idx[0]
         return idx[idx >= 0].astype(np.int64), None

@@ -4,7 +4,8 @@ vectors), never a Python loop over stored places.
 
 Rows are positions 0..n-1 in insertion order; the caller maps rows to frame ids. Each channel scores the query
 against every stored row (sparse: through the inverted file, touching only the postings of the query's terms;
-dense: every row exactly up to ``exact_limit`` rows, a faiss HNSW graph beyond; semslam_core.dense_channel).
+dense: every row exactly up to ``exact_limit`` rows, a faiss HNSW graph beyond; semslam_core.dense_channel; the
+statistics of an uncentred dense channel beyond it from its score moments, semslam_core.score_moments).
 The rows that may be candidates (``Allowed``) are held as the few that may not (removed rows, the robot's recent
 window), so a query makes no pass over n-length masks. Channels are fused by z-scores against the distribution of
 the query's similarities over the stored rows (RTAB-Map's likelihood normalisation), so the fusion needs no
@@ -31,6 +32,7 @@ import numpy as np
 
 from .dense_channel import DenseChannel
 from .inverted_file import SparseChannel, SparseHits
+from .score_moments import ScoreMoments
 
 __all__ = ["Allowed", "ChannelWeights", "DenseChannel", "Query", "RetrievalIndex", "Retrieved", "SparseChannel"]
 
@@ -120,7 +122,8 @@ class RetrievalIndex:
         self.gradient = DenseChannel(gradient_dim, exact_limit=exact_limit, storage=dense_storage)
         self.hog = (DenseChannel(hog_dim, exact_limit=exact_limit, centred=True, storage=dense_storage)
                     if hog_dim else None)
-        self.stats_sample = stats_sample
+        self.stats_sample = stats_sample  # rows scored for a centred HNSW channel's statistics (_stats_pool)
+        self._score_moments: dict[str, ScoreMoments] = {}  # uncentred HNSW channels' exact statistics
         self._rng = np.random.default_rng(seed)
         self.n = 0
         self._robot = np.zeros(1024, np.int32)
@@ -157,6 +160,10 @@ class RetrievalIndex:
             self.hog.bulk_add([q.hog for q in queries])
         for robot_id, seq in zip(robots, seqs, strict=True):
             self._add_meta(robot_id, seq)
+        for name in ("gradient", "hog"):  # a restored large map: its statistics now, not at the first query
+            mom = self._moments_of(name)
+            if mom is not None:
+                mom.fold(self._removed[: self.n], force=True)
 
     def _add_meta(self, robot_id: str, seq: int) -> int:
         code = self.robot_code(robot_id)
@@ -178,6 +185,8 @@ class RetrievalIndex:
     def remove(self, row: int) -> None:
         """Never a candidate again (e.g. the stored frame was pruned); the row keeps its place in the index."""
         if not self._removed[row]:
+            for mom in self._score_moments.values():
+                mom.remove(row)
             self._removed[row] = True
             self._removed_rows.append(int(row))
 
@@ -300,7 +309,8 @@ class RetrievalIndex:
 
     def _dense(self, name: str, ch: DenseChannel, qv: np.ndarray, allowed: Allowed, k: int):
         """(top-k allowed rows, mean, std) of a dense channel: exact scores of every row below the channel's
-        ``exact_limit``, else its HNSW graph and a sample of rows for the statistics."""
+        ``exact_limit``, else its HNSW graph, and the statistics from the score moments (uncentred channels: exact)
+        or a sample of rows (centred)."""
         full = ch.all_scores(qv)
         if full is not None:
             valid = ch.valid & allowed.mask()  # n <= exact_limit
@@ -311,13 +321,26 @@ class RetrievalIndex:
             kk = min(k, int(valid.sum()))
             return np.argpartition(-s, kk - 1)[:kk], m, sd
         extra = 4 if ch.centred else 1  # the graph ranks uncentred cosines: rerank a wider set
-        top, _ = ch.top(qv, extra * k + min(len(allowed.excluded), 512))  # room for excluded rows
-        top = top[allowed.contains(top)]
+        top, _ = ch.top(qv, extra * k, allowed.excluded)
         if ch.centred and len(top):
             top = top[np.argsort(-ch.row_scores(qv, top), kind="stable")]
-        pool = self._stats_pool(ch, allowed)
-        m, sd = self._stats(ch.row_scores(qv, pool), np.ones(len(pool), bool))
+        mom = self._moments_of(name)
+        if mom is not None:  # exact, as below the limit (score_moments)
+            m, sd = self._moments(*mom.sums(qv, allowed.excluded, self._removed[: self.n]))
+        else:
+            pool = self._stats_pool(ch, allowed)
+            m, sd = self._stats(ch.row_scores(qv, pool), np.ones(len(pool), bool))
         return top[:k], m, sd
+
+    def _moments_of(self, name: str) -> ScoreMoments | None:
+        """The exact score moments of an uncentred dense channel past its exact limit (created then), else None."""
+        mom = self._score_moments.get(name)
+        if mom is None:
+            ch = self.dense(name)
+            if ch is None or ch.centred or ch.exact:
+                return None
+            mom = self._score_moments[name] = ScoreMoments(ch)
+        return mom
 
     def query(self, q: Query, allowed: Allowed | np.ndarray, k: int = 20, extra_rows: np.ndarray | None = None,
               weights: ChannelWeights | None = None) -> Retrieved:

@@ -311,12 +311,14 @@ class ReferenceIndex:
             kk = min(k, int(valid.sum()))
             return np.argpartition(-s, kk - 1)[:kk], m, sd
         extra = 4 if ch.centred else 1  # the graph ranks uncentred cosines: rerank a wider set
-        top, _ = ch.top(qv, extra * k + min(n_ex, 512))  # room for excluded rows
-        top = top[allowed[top]]
+        top, _ = ch.top(qv, extra * k, np.flatnonzero(~allowed))  # a filtered graph search
         if ch.centred and len(top):
             top = top[np.argsort(-ch.row_scores(qv, top), kind="stable")]
-        pool = self._stats_pool(valid)
-        m, sd = self._stats(ch.row_scores(qv, pool), np.ones(len(pool), bool))
+        if ch.centred:
+            pool = self._stats_pool(valid)
+            m, sd = self._stats(ch.row_scores(qv, pool), np.ones(len(pool), bool))
+        else:  # scores linear in the rows: statistics over every valid allowed row (the index's score moments)
+            m, sd = self._stats(ch.row_scores(qv, np.arange(ch.n)), valid)
         return top[:k], m, sd
 
     def query(self, q: Query, allowed: np.ndarray, k: int = 20, extra_rows: np.ndarray | None = None,

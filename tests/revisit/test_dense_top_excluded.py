@@ -1,0 +1,30 @@
+"""A dense channel's top rows with excluded rows (the robot's recent window, removed keyframes): the exact scan
+and the HNSW graph's filtered search return k allowed rows however many are excluded."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from semslam_core.dense_channel import DenseChannel
+
+
+def test_top_skips_excluded_rows_exactly_and_in_the_graph():
+    rng = np.random.default_rng(4)
+    x = rng.normal(size=(1500, 16)).astype(np.float32)
+    x /= np.linalg.norm(x, axis=1, keepdims=True)
+    exact, graph = DenseChannel(16, exact_limit=10_000), DenseChannel(16, exact_limit=100)
+    for ch in (exact, graph):
+        ch.bulk_add(list(x))
+    assert exact.exact and not graph.exact
+    for _ in range(10):
+        q = x[int(rng.integers(0, 1500))] + 0.05 * rng.normal(size=16).astype(np.float32)
+        order = np.argsort(-(x @ q))
+        # the 20 best rows and 900 more excluded: more than the old "room for excluded rows" (512)
+        ex = np.union1d(order[:20], rng.choice(1500, 900, replace=False))
+        allowed = np.setdiff1d(np.arange(1500), ex)
+        want = allowed[np.argsort(-(x[allowed] @ q))][:10]
+        top, _ = exact.top(q, 10, ex)
+        assert top.tolist() == want.tolist()
+        top_g, _ = graph.top(q, 10, ex)
+        assert len(top_g) == 10 and not np.isin(top_g, ex).any()
+        assert len(set(top_g.tolist()) & set(want.tolist())) >= 8
