@@ -16,7 +16,8 @@ storage). OpenCV, BLAS and faiss run on one thread each. Sections (each prints i
   (goal <= 1.3x) and RSS growth per stored keyframe between frame 400 and the end (goal <= 5 KB).
 * ``synthetic``: the same frames through two mappers, one on an empty map and one whose retrieval index also
   holds ``--synthetic`` (default 100k) synthetic keyframes (another robot; 300 Zipf-drawn visual words, a random
-  unit gradient vector, 80 layout terms each), frames alternating between the two: the added median ms per
+  unit gradient vector, 80 layout terms and a hog vector each, the hog mixed from two frames of another simulated
+  tour plus noise), frames alternating between the two: the added median ms per
   frame (goal <= 2 ms); and the retrieval index query alone at that size, p50 / p99 (goal p99 <= 5 ms).
 * ``threads`` (not in the default sections): what one process' two mapping threads give over one (the daemon's
   two workers with several robots), on one mapper: ``--frames`` frames of robot ``a`` alone, then two threads
@@ -205,8 +206,9 @@ def growth(size: tuple[int, int], frames: int, seed: int) -> None:
           f"{per:.1f} KiB per stored keyframe (goal <= 5 KB: {_met(per * 1.024 <= 5)})")
 
 
-def synthetic_rows(n: int, vocabulary: int, dim: int, seed: int):
-    """``n`` synthetic keyframes' retrieval vectors (Zipf-drawn words, random unit gradient, 80 layout terms)."""
+def synthetic_rows(n: int, vocabulary: int, dim: int, seed: int, hog_basis: np.ndarray | None = None):
+    """``n`` synthetic keyframes' retrieval vectors: 300 Zipf-drawn words, a random unit gradient vector, 80 layout
+    terms and (``hog_basis``: hog vectors of real frames) a hog vector mixed from two basis rows plus noise."""
     from semslam_core.retrieval_index import Query
 
     rng = np.random.default_rng(seed)
@@ -216,7 +218,28 @@ def synthetic_rows(n: int, vocabulary: int, dim: int, seed: int):
     layout = rng.integers(0, 2_000, (n, 80))
     grad = rng.random((n, dim), dtype=np.float32)
     grad /= np.linalg.norm(grad, axis=1, keepdims=True)
-    return [Query(words[i], grad[i], layout[i]) for i in range(n)]
+    hog = [None] * n
+    if hog_basis is not None and len(hog_basis) >= 2:
+        basis = np.asarray(hog_basis, np.float32)
+        level = np.float32(basis.mean())
+        for a in range(0, n, 8192):  # in blocks: bounded temporaries
+            b = min(a + 8192, n)
+            pick = rng.integers(0, len(basis), (b - a, 2))
+            w = rng.random((b - a, 1), dtype=np.float32)
+            h = w * basis[pick[:, 0]] + (1 - w) * basis[pick[:, 1]]
+            h += level * rng.random(h.shape, dtype=np.float32)
+            h /= np.linalg.norm(h, axis=1, keepdims=True)
+            hog[a:b] = list(h)
+    return [Query(words[i], grad[i], layout[i], hog[i]) for i in range(n)]
+
+
+def hog_basis(seed: int, frames: int, size: tuple[int, int], config) -> np.ndarray:
+    """Hog vectors (``retrieval_descriptor.hog_blocks``) of ``frames`` frames of another simulated tour (seed
+    ``seed``): real structure for the synthetic keyframes' hog rows, none a copy of the measured frames."""
+    from semslam_core.retrieval_descriptor import hog_blocks
+
+    vs = [hog_blocks(decode(b), config) for b in jpeg_frames(seed, frames, size)]
+    return np.stack([v for v in vs if v is not None])
 
 
 def synthetic(size: tuple[int, int], frames: int, n: int, seed: int) -> None:
@@ -228,7 +251,8 @@ def synthetic(size: tuple[int, int], frames: int, n: int, seed: int) -> None:
         det = big.detector
         dim = det.index.gradient.dim
         t = time.perf_counter()
-        rows = synthetic_rows(n, det.config.max_words, dim, seed)
+        basis = hog_basis(seed + 1, 100, size, det.config.features) if det.index.hog is not None else None
+        rows = synthetic_rows(n, det.config.max_words, dim, seed, basis)
         # keys that are no stored frame: never a place, no geometric check (the loader finds nothing)
         det.restore([SYNTHETIC_ROBOT] * n, list(range(n)), list(range(-1, -n - 1, -1)), rows)
         print(f"synthetic: {n} keyframes added to the index in {time.perf_counter() - t:.0f} s")

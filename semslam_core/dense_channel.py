@@ -11,6 +11,8 @@ The kernel releases the GIL and is compiled once at import (cached beside this m
 
 from __future__ import annotations
 
+from array import array
+
 import faiss
 import numpy as np
 
@@ -109,7 +111,7 @@ class DenseChannel:
     rows, then a faiss HNSW graph (inner product) over the rows, kept up to date incrementally. ``storage``: the
     rows as float32, or as int16 / int8 codes with a float32 scale per row (``encode``: 2x / 4x
     fewer bytes per keyframe, scores from the codes by a numba kernel; the HNSW graph holds its own float32
-    copy)."""
+    copy of the rows that have a vector)."""
 
     def __init__(self, dim: int, exact_limit: int = 8192, hnsw_m: int = 16, ef_search: int = 96,
                  centred: bool = False, storage: str = "float32"):
@@ -128,7 +130,8 @@ class DenseChannel:
         self._scale = np.zeros(1024 if storage != "float32" else 0, np.float32)
         self._valid = np.zeros(1024, bool)
         self._hnsw: faiss.IndexHNSWFlat | None = None
-        self._hnsw_rows = 0
+        self._hnsw_rows = 0  # rows [0, _hnsw_rows) were offered to the graph; those with a vector are in it
+        self._graph_rows = array("q")  # graph id -> row, ascending (rows without a vector are not in the graph)
 
     @property
     def matrix(self) -> np.ndarray:
@@ -227,7 +230,10 @@ class DenseChannel:
             self._hnsw = faiss.IndexHNSWFlat(self.dim, self.hnsw_m, faiss.METRIC_INNER_PRODUCT)
             self._hnsw.hnsw.efSearch = self.ef_search
         if self._hnsw_rows < self.n:
-            self._hnsw.add(np.ascontiguousarray(self._rows_f32(self._hnsw_rows, self.n)))
+            rows = np.flatnonzero(self._valid[self._hnsw_rows : self.n]) + self._hnsw_rows
+            if len(rows):
+                self._hnsw.add(np.ascontiguousarray(self.decoded(rows)))
+                self._graph_rows.extend(rows.tolist())
             self._hnsw_rows = self.n
 
     @property
@@ -324,10 +330,16 @@ class DenseChannel:
             idx = np.argpartition(-s, kk - 1)[:kk]
             idx = idx[np.argsort(-s[idx], kind="stable")]
             return idx[np.isfinite(s[idx])].astype(np.int64), None
+        graph_rows = np.frombuffer(self._graph_rows, np.int64) if len(self._graph_rows) else np.zeros(0, np.int64)
+        if len(graph_rows) == 0:
+            return np.zeros(0, np.int64), None
         params = None
-        if len(ex):  # O(excluded) to build (a hash set), not O(n)
-            params = faiss.SearchParametersHNSW(sel=faiss.IDSelectorNot(faiss.IDSelectorBatch(ex)),
-                                                efSearch=self.ef_search)
-        _, idx = self._hnsw.search(q[None, :], kk, params=params)
+        if len(ex):  # the excluded rows' graph ids: O(excluded log n) to find, a hash set to build; not O(n)
+            at = np.minimum(np.searchsorted(graph_rows, ex), len(graph_rows) - 1)
+            gid = at[graph_rows[at] == ex]
+            if len(gid):
+                params = faiss.SearchParametersHNSW(sel=faiss.IDSelectorNot(faiss.IDSelectorBatch(gid)),
+                                                    efSearch=self.ef_search)
+        _, idx = self._hnsw.search(q[None, :], min(kk, len(graph_rows)), params=params)
         idx = idx[0]
-        return idx[idx >= 0].astype(np.int64), None
+        return graph_rows[idx[idx >= 0]], None

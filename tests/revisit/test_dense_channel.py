@@ -53,7 +53,7 @@ def test_int16_channel_scores_equal_the_float32_channel(centred):
         b.bulk_add([None, *x[:50]])
         b.bulk_add(list(x[50:200]))  # crosses the limit: the graph is built from the (decoded) rows
     b = bulk["int16"]
-    assert b.n == 201 and not b.valid[0] and b.valid[1:].all() and b._hnsw.ntotal == 201
+    assert b.n == 201 and not b.valid[0] and b.valid[1:].all() and b._hnsw.ntotal == 200  # row 0: no node
     np.testing.assert_allclose(b.row_scores(q, np.arange(201)), bulk["float32"].row_scores(q, np.arange(201)),
                                atol=1e-4)
     assert b.top(q, 5)[0][0] == bulk["float32"].top(q, 5)[0][0] == 12  # row 12 holds x[11]

@@ -28,3 +28,21 @@ def test_top_skips_excluded_rows_exactly_and_in_the_graph():
         top_g, _ = graph.top(q, 10, ex)
         assert len(top_g) == 10 and not np.isin(top_g, ex).any()
         assert len(set(top_g.tolist()) & set(want.tolist())) >= 8
+
+
+def test_the_graph_holds_only_rows_with_a_vector():
+    """Rows without a vector (a flat frame, a keyframe restored without hog) take no graph node: a map of them
+    does not fill the graph with zero vectors, and the rows returned are the channel's rows."""
+    rng = np.random.default_rng(6)
+    x = rng.normal(size=(400, 8)).astype(np.float32)
+    x /= np.linalg.norm(x, axis=1, keepdims=True)
+    ch = DenseChannel(8, exact_limit=50)
+    ch.bulk_add([v if i % 3 == 0 else None for i, v in enumerate(x[:200])])
+    for i in range(200, 400):
+        ch.add(x[i] if i % 3 == 0 else None)
+    assert ch._hnsw.ntotal == len(range(0, 400, 3))
+    q = x[99]
+    top, _ = ch.top(q, 10)
+    assert top[0] == 99 and (top % 3 == 0).all()
+    top_ex, _ = ch.top(q, 10, np.array([1, 2, 99, 102]))  # invalid rows among the excluded ones
+    assert 99 not in top_ex.tolist() and len(top_ex) == 10 and (top_ex % 3 == 0).all()
