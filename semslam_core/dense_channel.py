@@ -6,6 +6,9 @@ per row, ``x ~ codes * scale``, ``scale = max|x| / qmax``; inner products with f
 from the codes by one numba kernel (no float32 copy of the rows). The rounding error of a component is at most
 ``scale / 2``, for an int16 row ``max|x| / 65534``: cosines move by ~1e-5 (the tests bound it) for 2 bytes saved
 per value (the hog channel's 1620 values: 3.2 KB per keyframe); no benchmark figure moved (docs/revisits.md).
+``uint8``: unsigned codes 0..255 (``scale = max x / 255``, half the step of int8's 127 levels) for rows with no
+negative value, which the gradient grid and hog rows are by construction (magnitude-weighted histograms); a row
+with a negative value is refused (``ValueError``, before anything is stored) rather than stored wrong.
 The kernel releases the GIL and is compiled once at import (cached beside this module, as semslam_core.hamming).
 """
 
@@ -18,14 +21,25 @@ import numpy as np
 
 from .jit import kernel
 
-STORAGE = {"float32": np.float32, "int16": np.int16, "int8": np.int8}
-QMAX = {"int16": 32767.0, "int8": 127.0}
+STORAGE = {"float32": np.float32, "int16": np.int16, "int8": np.int8, "uint8": np.uint8}
+QMAX = {"int16": 32767.0, "int8": 127.0, "uint8": 255.0}
+CODES = ("int16", "int8", "uint8")  # the code dtypes the kernels are compiled for
+UNSIGNED = ("uint8",)
+
+
+def check_codable(x: np.ndarray, storage: str) -> None:
+    """``ValueError`` when ``storage`` is unsigned and a row of ``x`` (n, d) has a negative value (it has no code)."""
+    if storage in UNSIGNED and x.size and float(x.min()) < 0.0:
+        rows = np.flatnonzero(x.min(axis=1) < 0)
+        raise ValueError(f"dense storage {storage!r} holds non-negative values only: row(s) {rows[:5].tolist()} "
+                         f"have a negative value (min {float(x.min()):.3g}); use int16 or float32 storage")
 
 
 def encode(x: np.ndarray, storage: str) -> tuple[np.ndarray, np.ndarray]:
     """(codes (n, d) of ``storage``'s dtype, scales (n,) float32) of float rows ``x`` (n, d); zero rows: scale 0."""
     x = np.asarray(x, np.float32)
     x = x.reshape(1, -1) if x.ndim == 1 else x
+    check_codable(x, storage)
     peak = np.abs(x).max(axis=1) if x.shape[1] else np.zeros(len(x), np.float32)
     scale = (peak / np.float32(QMAX[storage])).astype(np.float32)
     safe = np.where(scale > 0, scale, np.float32(1.0))
@@ -54,7 +68,7 @@ def _products_py(codes, scale, rows, qs, out):  # pragma: no cover (compiled)
 
 
 _SIGNATURES = [f"void({t}[:, ::1], float32[::1], int64[::1], float32[:, ::1], float32[:, ::1])"
-               for t in ("int16", "int8")]
+               for t in CODES]
 _products_kernel = kernel(_SIGNATURES, fastmath=True)(_products_py)  # compiled now (semslam_core/jit.py)
 
 
@@ -73,7 +87,7 @@ def _pair_products_py(codes, scale, rows, qidx, qs, out):  # pragma: no cover (c
 
 
 _pair_products_kernel = kernel([f"void({t}[:, ::1], float32[::1], int64[::1], int64[::1], float32[:, ::1], "
-                                f"float32[::1])" for t in ("int16", "int8")], fastmath=True)(_pair_products_py)
+                                f"float32[::1])" for t in CODES], fastmath=True)(_pair_products_py)
 
 
 def pair_products(codes: np.ndarray, scale: np.ndarray, rows: np.ndarray, qidx: np.ndarray,
@@ -109,9 +123,9 @@ def products(codes: np.ndarray, scale: np.ndarray, rows: np.ndarray, qs: np.ndar
 class DenseChannel:
     """Unit vectors; rows without a vector are zero. Exact inner products of every row up to ``exact_limit``
     rows, then a faiss HNSW graph (inner product) over the rows, kept up to date incrementally. ``storage``: the
-    rows as float32, or as int16 / int8 codes with a float32 scale per row (``encode``: 2x / 4x
-    fewer bytes per keyframe, scores from the codes by a numba kernel; the HNSW graph holds its own float32
-    copy of the rows that have a vector)."""
+    rows as float32, or as int16 / int8 / uint8 codes with a float32 scale per row (``encode``: 2x / 4x / 4x
+    fewer bytes per keyframe, uint8 for non-negative rows only; scores from the codes by a numba kernel; the HNSW
+    graph holds its own float32 copy of the rows that have a vector)."""
 
     def __init__(self, dim: int, exact_limit: int = 8192, hnsw_m: int = 16, ef_search: int = 96,
                  centred: bool = False, storage: str = "float32"):
@@ -169,18 +183,21 @@ class DenseChannel:
             codes, scale = encode(v, self.storage)
             self._x[row], self._scale[row] = codes[0], scale[0]
 
-    def _check(self, v) -> np.ndarray:
+    def check(self, v) -> np.ndarray:
+        """``v`` as a float32 row the channel can store, else ``ValueError`` (wrong length; a negative value for
+        unsigned storage): ``add`` and ``bulk_add`` check before they change anything."""
         v = np.asarray(v, np.float32).reshape(-1)
         if v.shape[0] != self.dim:
             raise ValueError(f"dense vector has {v.shape[0]} values, channel dim is {self.dim}")
+        check_codable(v[None, :], self.storage)
         return v
 
     def add(self, v: np.ndarray | None) -> int:
+        v = None if v is None else self.check(v)
         if self.n == len(self._x):
             self._grow(2 * len(self._x))
         self._x[self.n] = 0
         if v is not None:
-            v = self._check(v)
             self._put(self.n, v)
             self._valid[self.n] = True
             self._sum += v
@@ -193,14 +210,15 @@ class DenseChannel:
 
     def bulk_add(self, vectors: list[np.ndarray | None]) -> None:
         """Many rows at once (restore): one pass, one HNSW insertion batch."""
+        checked = [None if v is None else self.check(v) for v in vectors]
         need = self.n + len(vectors)
         if need > len(self._x):
             self._grow(max(need, 2 * len(self._x)))
         self._x[self.n : need] = 0
-        have = [i for i, v in enumerate(vectors) if v is not None]
+        have = [i for i, v in enumerate(checked) if v is not None]
         if have:
             rows = np.asarray(have, np.int64) + self.n
-            v = np.stack([self._check(vectors[i]) for i in have])
+            v = np.stack([checked[i] for i in have])
             if self.storage == "float32":
                 self._x[rows] = v
             else:

@@ -143,6 +143,7 @@ class RetrievalIndex:
         return self._robot_codes.setdefault(robot_id, len(self._robot_codes))
 
     def add(self, robot_id: str, seq: int, query: Query) -> int:
+        self._check_dense([query])  # a refused vector (ValueError) leaves no channel a row ahead of the others
         self.words.add(query.words if query.words is not None else np.zeros(0, np.int64))
         self.layout.add(query.layout if query.layout is not None else np.zeros(0, np.int64))
         self.gradient.add(query.gradient)
@@ -152,6 +153,7 @@ class RetrievalIndex:
 
     def bulk_add(self, robots: list[str], seqs: list[int], queries: list[Query]) -> None:
         """Add many rows at once (restore from the store): the sparse channels are built in one go."""
+        self._check_dense(queries)
         empty = np.zeros(0, np.int64)
         self.words.bulk_add([q.words if q.words is not None else empty for q in queries])
         self.layout.bulk_add([q.layout if q.layout is not None else empty for q in queries])
@@ -164,6 +166,13 @@ class RetrievalIndex:
             mom = self._moments_of(name)
             if mom is not None:
                 mom.fold(self._removed[: self.n], force=True)
+
+    def _check_dense(self, queries: list[Query]) -> None:
+        for q in queries:
+            if q.gradient is not None:
+                self.gradient.check(q.gradient)
+            if self.hog is not None and q.hog is not None:
+                self.hog.check(q.hog)
 
     def _add_meta(self, robot_id: str, seq: int) -> int:
         code = self.robot_code(robot_id)

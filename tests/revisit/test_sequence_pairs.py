@@ -45,8 +45,10 @@ def whole_window_scores(det: RevisitDetector, rows: np.ndarray, history: Sequenc
     return diagonal_scores(windows, offs, c.sequence.min_frames)[0]
 
 
-def _unit(rng, n, dim):
+def _unit(rng, n, dim, storage="float32"):
+    """Unit rows; non-negative for unsigned storage (uint8 codes hold no negative value, as the channels' rows)."""
     x = rng.standard_normal((n, dim)).astype(np.float32)
+    x = np.abs(x) if storage == "uint8" else x
     return x / np.linalg.norm(x, axis=1, keepdims=True)
 
 
@@ -55,7 +57,7 @@ def _detector(seed, storage, channel, n, length, velocities, min_frames):
     det = RevisitDetector(RevisitConfig(sequence=SequenceConfig(length, velocities, min_frames),
                                         sequence_channel=channel, dense_storage=storage, exact_limit=64))
     ix = det.index
-    grad, hog = _unit(rng, n, ix.gradient.dim), _unit(rng, n, ix.hog.dim)
+    grad, hog = _unit(rng, n, ix.gradient.dim, storage), _unit(rng, n, ix.hog.dim, storage)
     robots = rng.choice(["a", "b", "c"], n, p=[0.5, 0.3, 0.2]).tolist()
     for i in range(n):  # some rows without a vector of the channel (restored maps, synthetic rows)
         ix.add(robots[i], i, Query(None, None if i % 13 == 5 else grad[i], None, None if i % 7 == 3 else hog[i]))
@@ -68,7 +70,7 @@ def _detector(seed, storage, channel, n, length, velocities, min_frames):
     return det, hist, rng
 
 
-@pytest.mark.parametrize("storage", ["int16", "int8", "float32"])
+@pytest.mark.parametrize("storage", ["int16", "int8", "uint8", "float32"])
 @pytest.mark.parametrize("channel", ["hog", "gradient"])
 @pytest.mark.parametrize("seed, length, velocities, min_frames", [
     (0, 10, (0.8, 1.0, 1.25), 5), (1, 6, (1.0, 2.0), 3), (2, 3, (1.0,), 1), (3, 12, (0.5, 1.5), 4)])
@@ -95,12 +97,12 @@ def test_sequence_scores_with_a_short_or_empty_history():
     assert np.isnan(det.sequence_scores(rows, blank)).all()
 
 
-@pytest.mark.parametrize("storage", ["int16", "int8", "float32"])
+@pytest.mark.parametrize("storage", ["int16", "int8", "uint8", "float32"])
 @pytest.mark.parametrize("centred", [True, False])
 def test_scores_pairs_equal_scores_many(storage, centred):
     rng = np.random.default_rng(7)
     ch = DenseChannel(40, storage=storage, centred=centred)
-    x = _unit(rng, 200, 40)
+    x = _unit(rng, 200, 40, storage)
     for i in range(200):
         ch.add(None if i % 9 == 4 else x[i])
     qs = _unit(rng, 5, 40)
@@ -114,11 +116,12 @@ def test_scores_pairs_equal_scores_many(storage, centred):
     assert len(ch.scores_pairs(qs, np.zeros(0, np.int64), np.zeros(0, np.int64))) == 0
 
 
-@pytest.mark.parametrize("storage", ["int16", "int8"])
+@pytest.mark.parametrize("storage", ["int16", "int8", "uint8"])
 @pytest.mark.parametrize("dim", [1, 7, 16, 17, 40, 576, 1620, 1621])
 def test_pair_products_equal_products_to_the_bit(storage, dim):
     rng = np.random.default_rng(dim)
-    codes, scale = encode(rng.standard_normal((50, dim)).astype(np.float32), storage)
+    x = rng.standard_normal((50, dim)).astype(np.float32)
+    codes, scale = encode(np.abs(x) if storage == "uint8" else x, storage)
     qs = rng.standard_normal((11, dim)).astype(np.float32)
     rows, qidx = rng.integers(0, 50, 200), rng.integers(0, 11, 200)
     np.testing.assert_array_equal(pair_products(codes, scale, rows, qidx, qs),
