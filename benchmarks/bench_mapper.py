@@ -13,7 +13,10 @@ storage). OpenCV, BLAS and faiss run on one thread each. Sections (each prints i
   Goal: total <= 3x ORB. Also lookup by JPEG / by frame id p50 / p99 (goal: JPEG p99 <= 2x ORB), and a lookup's
   thread CPU time against ORB's (less sensitive to the shared machine's load than wall time).
 * ``growth``: a ``--growth``-frame tour (default 2000): median total of the last 300 frames vs frames 100-399
-  (goal <= 1.3x) and RSS growth per stored keyframe between frame 400 and the end (goal <= 5 KB).
+  (goal <= 1.3x) and RSS growth per stored keyframe between frame 400 and the end (goal <= 5 KB). That raw figure
+  includes the bounded keypoint cache (``revisit.cache_size`` keyframes) filling up inside the window; the bytes
+  the cache holds at both marks (its numpy arrays' nbytes) and the figure with the cache's growth subtracted are
+  printed too (a longer tour's growth once the cache is full; the goal stays on the raw figure).
 * ``synthetic``: the same frames through two mappers, one on an empty map and one whose retrieval index also
   holds ``--synthetic`` (default 100k) synthetic keyframes (another robot; 300 Zipf-drawn visual words, a random
   unit gradient vector, 80 layout terms and a hog vector each, the hog mixed from two frames of another simulated
@@ -64,6 +67,16 @@ def _met(ok: bool) -> str:
 def rss_kib() -> float:
     with open("/proc/self/statm") as f:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1024
+
+
+def cache_bytes(detector) -> tuple[int, int]:
+    """(entries, bytes) of the detector's bounded keypoint cache: the nbytes of the numpy arrays its entries hold
+    (keypoints, ORB descriptors, visual words, the semantic descriptor's relations; not the Python objects)."""
+    total = 0
+    for feats, words, descriptor in detector._cache.values():
+        total += feats.points.nbytes + feats.descriptors.nbytes + np.asarray(words).nbytes
+        total += descriptor.relations.nbytes if descriptor is not None else 0
+    return len(detector._cache), total
 
 
 def jpeg_frames(seed: int, frames: int, size: tuple[int, int]) -> list[bytes]:
@@ -180,12 +193,15 @@ def growth(size: tuple[int, int], frames: int, seed: int) -> None:
     jpegs = jpeg_frames(seed, frames, size)
     print(f"growth: {len(jpegs)} frames {w}x{h} rendered in {time.perf_counter() - t:.0f} s")
     marks: dict[int, tuple[float, int]] = {}
+    cached: dict[int, tuple[int, int]] = {}  # frame -> the keypoint cache's (entries, bytes)
     with tempfile.TemporaryDirectory() as tmp:
         mapper, store = open_mapper(tmp, "growth")
+        bound = mapper.detector.config.cache_size
 
         def mark(i, _out):
             if i in (399, len(jpegs) - 1):
                 marks[i] = (rss_kib(), mapper.stats["keyframes"])
+                cached[i] = cache_bytes(mapper.detector)
 
         tm = mapped(mapper, jpegs, Yardstick(), mark)
         words = len(mapper.detector.vocabulary)
@@ -204,6 +220,13 @@ def growth(size: tuple[int, int], frames: int, seed: int) -> None:
     per = (rss1 - rss0) / max(k1 - k0, 1)
     print(f"growth: RSS {rss0 / 1024:.0f} MiB at frame 400 ({k0} keyframes), {rss1 / 1024:.0f} MiB at the end ({k1}): "
           f"{per:.1f} KiB per stored keyframe (goal <= 5 KB: {_met(per * 1.024 <= 5)})")
+    (n0, b0), (n1, b1) = cached[399], cached[len(jpegs) - 1]
+    fill = (b1 - b0) / 1024 / max(k1 - k0, 1)
+    print(f"growth: keypoint cache (bounded: revisit.cache_size {bound} keyframes; its arrays' nbytes) {n0} entries "
+          f"{b0 / 1024:.0f} KiB at frame 400, {n1} entries {b1 / 1024:.0f} KiB at the end: {fill:.2f} KiB per stored "
+          f"keyframe of the raw figure above, which includes the cache filling to its bound inside the window")
+    print(f"growth: RSS per stored keyframe with the keypoint cache's growth between the marks subtracted "
+          f"{per - fill:.1f} KiB (not the goal's figure: the growth once the cache is full)")
 
 
 def synthetic_rows(n: int, vocabulary: int, dim: int, seed: int, hog_basis: np.ndarray | None = None):
