@@ -67,7 +67,7 @@ class RevisitConfig:
     semantic_weight: float = 0.0  # evidence from the FIS similarity: w * max(s - 5, 0) / 3.31
     cache_size: int = 512  # keyframes whose keypoints / descriptors stay in memory (~15 KB each; misses: loader)
     exact_limit: int = 8192  # dense channel: exact up to this many rows, then HNSW
-    dense_storage: str = "int16"  # dense channels' rows: float32, int16 / int8 / uint8 codes (dense_channel)
+    dense_storage: str = "uint8"  # dense channels' rows: float32, int16 / int8 / uint8 codes (dense_channel)
     # a frame whose gradient grid matches the robot's previous frame above this cosine adds no evidence (the robot
     # stands still: rehearsal, as RTAB-Map merges such frames); > 1 disables
     stationary_similarity: float = 0.98

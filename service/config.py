@@ -159,10 +159,12 @@ class RevisitSettings(_Section):
                                   "geometric check (USAC_FAST; 500 gave the same revisits at 1.6x the time, measured)")
     cache_size: int = Field(512, ge=16, description="keyframes whose keypoints stay in memory (~15 KB each, the "
                             "others are read from the database when they are verified)")
-    dense_storage: str = Field("int16", pattern="^(float32|int16|int8|uint8)$", description="in-memory rows of "
+    dense_storage: str = Field("uint8", pattern="^(float32|int16|int8|uint8)$", description="in-memory rows of "
                                "the index's gradient / hog channels: float32, or int16 / int8 / uint8 codes with a "
-                               "scale per row (2x / 4x / 4x fewer bytes per keyframe; uint8: codes 0..255 for their "
-                               "non-negative values; int16 moved no benchmark figure, measured)")
+                               "scale per row (2x / 4x / 4x fewer bytes per keyframe). uint8: codes 0..255 of rows "
+                               "with no negative value (the gradient grid and hog are histograms); no recognition "
+                               "figure worse than int16's (corridor revisits R@100%P 0.505 -> 0.514), int8 moved "
+                               "them (measured)")
     stationary_similarity: float = Field(0.98, gt=0.0, description="gradient-grid cosine to the robot's previous "
                                          "frame above which a frame adds no revisit evidence (standing still)")
     recent_moving: bool = Field(True, description="recent_window counts moving frames only (frames of a standing "
