@@ -8,7 +8,8 @@ from the codes by one numba kernel (no float32 copy of the rows). The rounding e
 per value (the hog channel's 1620 values: 3.2 KB per keyframe); no benchmark figure moved (docs/revisits.md).
 ``uint8``: unsigned codes 0..255 (``scale = max x / 255``, half the step of int8's 127 levels) for rows with no
 negative value, which the gradient grid and hog rows are by construction (magnitude-weighted histograms); a row
-with a negative value is refused (``ValueError``, before anything is stored) rather than stored wrong.
+with a negative value is refused (``ValueError``, before anything is stored) rather than stored wrong. The
+service default: no recognition figure worse than int16's (docs/revisits.md), 1 byte per value instead of 2.
 The kernel releases the GIL and is compiled once at import (cached beside this module, as semslam_core.hamming).
 """
 
