@@ -46,3 +46,28 @@ def test_the_graph_holds_only_rows_with_a_vector():
     assert top[0] == 99 and (top % 3 == 0).all()
     top_ex, _ = ch.top(q, 10, np.array([1, 2, 99, 102]))  # invalid rows among the excluded ones
     assert 99 not in top_ex.tolist() and len(top_ex) == 10 and (top_ex % 3 == 0).all()
+
+
+def test_a_float16_graph_finds_the_rows_a_float32_graph_finds():
+    rng = np.random.default_rng(8)
+    centres = rng.normal(size=(30, 32)).astype(np.float32)
+    x = centres[rng.integers(0, 30, 3000)] + 0.3 * rng.normal(size=(3000, 32)).astype(np.float32)
+    x /= np.linalg.norm(x, axis=1, keepdims=True)
+    graphs = {g: DenseChannel(32, exact_limit=100, graph_storage=g) for g in ("float32", "fp16")}
+    for ch in graphs.values():
+        ch.bulk_add(list(x))
+    same = 0
+    for i in rng.integers(0, 3000, 20).tolist():
+        q = x[i] + 0.05 * rng.normal(size=32).astype(np.float32)
+        want = set(np.argsort(-(x @ q))[:10].tolist())
+        got = {g: set(ch.top(q, 10)[0].tolist()) for g, ch in graphs.items()}
+        assert len(got["fp16"] & want) >= 8 and len(got["float32"] & want) >= 8
+        same += len(got["fp16"] & got["float32"])
+    assert same >= 0.9 * 200
+
+
+def test_unknown_graph_storage_is_refused():
+    import pytest
+
+    with pytest.raises(ValueError, match="graph storage"):
+        DenseChannel(8, graph_storage="int4")
