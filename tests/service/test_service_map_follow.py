@@ -49,8 +49,10 @@ def test_second_daemon_recognises_the_first_ones_places(url):
         first = [a.process_frame("rA", f, seq=i, stamp=float(i)) for i, f in enumerate(frames[:N])]
         kept = {o.frame_id for o in first if o.frame_id is not None}
         assert _wait(lambda: kept <= set(b.detector.keys)), "daemon 2 never indexed daemon 1's keyframes"
-        # one vocabulary: daemon 2 holds daemon 1's words under the same map-wide ids
-        assert set(a.detector.vocabulary.ids.tolist()) <= set(b.detector.vocabulary.ids.tolist())
+        # one vocabulary: daemon 2 holds daemon 1's words under the same map-wide ids. Words are read before
+        # keyframes in a catch-up (map_follow.step), so the last frame's words may come one catch-up after it
+        assert _wait(lambda: set(a.detector.vocabulary.ids.tolist()) <= set(b.detector.vocabulary.ids.tolist())), \
+            "daemon 2 never learned daemon 1's visual words"
         second = [b.process_frame("rB", f, seq=i, stamp=float(N + i)) for i, f in enumerate(frames[N:])]
         frame_of = {o.frame_id: i for i, o in enumerate(first)}
         places_a = {o.place_id for o in first}
