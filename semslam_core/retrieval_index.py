@@ -124,6 +124,7 @@ class RetrievalIndex:
                     if hog_dim else None)
         self.stats_sample = stats_sample  # rows scored for a centred HNSW channel's statistics (_stats_pool)
         self._score_moments: dict[str, ScoreMoments] = {}  # uncentred HNSW channels' exact statistics
+        self._pools: dict[str, tuple[np.ndarray, int, bool]] = {}  # centred ones': sample rows, drawn at n, all?
         self._rng = np.random.default_rng(seed)
         self.n = 0
         self._robot = np.zeros(1024, np.int32)
@@ -300,21 +301,29 @@ class RetrievalIndex:
             m, sd = self._moments(allowed.count, hits.total, hits.sq)
         return hits, top, m, sd
 
-    def _stats_pool(self, ch: DenseChannel, allowed: Allowed) -> np.ndarray:
-        """The rows whose dense scores estimate the channel's mean / deviation: all valid allowed rows up to
-        ``stats_sample``, else ``stats_sample`` of them drawn uniformly (without replacement up to 4x
-        ``stats_sample`` valid rows, beyond that with replacement: O(sample + excluded), not O(n))."""
-        valid = ch.valid
-        n_valid = int(np.count_nonzero(valid)) - int(np.count_nonzero(valid[allowed.excluded]))
-        if n_valid <= 4 * self.stats_sample or 4 * n_valid < len(valid):
-            rows = np.flatnonzero(valid)
-            rows = rows[allowed.contains(rows)]
-            return rows if n_valid <= self.stats_sample else self._rng.choice(rows, self.stats_sample, replace=False)
-        pool = np.zeros(0, np.int64)
-        while len(pool) < self.stats_sample:  # more than 1/4 of the rows are valid: a few rounds at most
-            draw = self._rng.integers(0, len(valid), 2 * self.stats_sample)
-            pool = np.concatenate([pool, draw[valid[draw] & allowed.contains(draw)]])
-        return pool[: self.stats_sample]
+    def _stats_pool(self, name: str, ch: DenseChannel, allowed: Allowed) -> np.ndarray:
+        """The rows whose dense scores estimate a channel's mean / deviation (the allowed ones of a sample): all
+        valid rows up to ``stats_sample``, else ``stats_sample`` of them drawn uniformly (without replacement up
+        to 4x ``stats_sample`` valid rows, beyond that with replacement), drawn again once ``stats_sample`` rows
+        were added (with all valid rows: at every new row). The same rows query after query: they stay in the
+        CPU's cache (a fresh draw each query was ~0.5 ms of cache misses for 1024 1620-d rows at 100k rows), and
+        successive frames' z-scores do not move with a new draw. O(sample + excluded) a query."""
+        held = self._pools.get(name)
+        if held is None or self.n - held[1] >= (1 if held[2] else self.stats_sample):
+            valid = ch.valid
+            n_valid = int(np.count_nonzero(valid))
+            if n_valid <= self.stats_sample:
+                rows = np.flatnonzero(valid)
+            elif n_valid <= 4 * self.stats_sample or 4 * n_valid < len(valid):
+                rows = self._rng.choice(np.flatnonzero(valid), self.stats_sample, replace=False)
+            else:
+                rows = np.zeros(0, np.int64)
+                while len(rows) < self.stats_sample:  # more than 1/4 of the rows are valid: a few rounds at most
+                    draw = self._rng.integers(0, len(valid), 2 * self.stats_sample)
+                    rows = np.concatenate([rows, draw[valid[draw]]])
+                rows = rows[: self.stats_sample]
+            held = self._pools[name] = (np.sort(rows), self.n, n_valid <= self.stats_sample)
+        return held[0][allowed.contains(held[0])]
 
     def _dense(self, name: str, ch: DenseChannel, qv: np.ndarray, allowed: Allowed, k: int):
         """(top-k allowed rows, mean, std) of a dense channel: exact scores of every row below the channel's
@@ -337,7 +346,7 @@ class RetrievalIndex:
         if mom is not None:  # exact, as below the limit (score_moments)
             m, sd = self._moments(*mom.sums(qv, allowed.excluded, self._removed[: self.n]))
         else:
-            pool = self._stats_pool(ch, allowed)
+            pool = self._stats_pool(name, ch, allowed)
             m, sd = self._stats(ch.row_scores(qv, pool), np.ones(len(pool), bool))
         return top[:k], m, sd
 

@@ -122,6 +122,7 @@ class ReferenceIndex:
         self.hog = DenseChannel(hog_dim, exact_limit=exact_limit, centred=True) if hog_dim else None
         self.stats_sample = stats_sample
         self._rng = np.random.default_rng(seed)
+        self._pools: dict[str, tuple[np.ndarray, int, bool]] = {}
         self.n = 0
         self._robot = np.zeros(1024, np.int32)
         self._seq = np.zeros(1024, np.int64)
@@ -283,20 +284,26 @@ class ReferenceIndex:
         mean = total / n_allowed
         return top, mean, float(np.sqrt(max(sq / n_allowed - mean * mean, 0.0))) + 1e-6
 
-    def _stats_pool(self, valid: np.ndarray) -> np.ndarray:
-        """The rows whose dense scores estimate the channel's mean / deviation: all valid rows up to
-        ``stats_sample``, else ``stats_sample`` of them drawn uniformly (without replacement up to 4x
-        ``stats_sample`` valid rows, beyond that with replacement: O(sample), not O(n))."""
-        n_valid = int(np.count_nonzero(valid))
-        if n_valid <= self.stats_sample:
-            return np.flatnonzero(valid)
-        if n_valid <= 4 * self.stats_sample or 4 * n_valid < len(valid):
-            return self._rng.choice(np.flatnonzero(valid), self.stats_sample, replace=False)
-        pool = np.zeros(0, np.int64)
-        while len(pool) < self.stats_sample:  # more than 1/4 of the rows are valid: a few rounds at most
-            draw = self._rng.integers(0, len(valid), 2 * self.stats_sample)
-            pool = np.concatenate([pool, draw[valid[draw]]])
-        return pool[: self.stats_sample]
+    def _stats_pool(self, name: str, ch: DenseChannel, allowed: np.ndarray) -> np.ndarray:
+        """The allowed rows of a sample of the channel's valid rows: all of them up to ``stats_sample``, else
+        ``stats_sample`` drawn uniformly (without replacement up to 4x ``stats_sample`` valid rows, beyond that
+        with replacement), drawn again after ``stats_sample`` rows were added (with all valid rows: every row)."""
+        held = self._pools.get(name)
+        if held is None or self.n - held[1] >= (1 if held[2] else self.stats_sample):
+            valid = ch.valid
+            n_valid = int(np.count_nonzero(valid))
+            if n_valid <= self.stats_sample:
+                rows = np.flatnonzero(valid)
+            elif n_valid <= 4 * self.stats_sample or 4 * n_valid < len(valid):
+                rows = self._rng.choice(np.flatnonzero(valid), self.stats_sample, replace=False)
+            else:
+                rows = np.zeros(0, np.int64)
+                while len(rows) < self.stats_sample:  # more than 1/4 of the rows are valid: a few rounds at most
+                    draw = self._rng.integers(0, len(valid), 2 * self.stats_sample)
+                    rows = np.concatenate([rows, draw[valid[draw]]])
+                rows = rows[: self.stats_sample]
+            held = self._pools[name] = (np.sort(rows), self.n, n_valid <= self.stats_sample)
+        return held[0][allowed[held[0]]]
 
     def _dense(self, name: str, ch: DenseChannel, qv: np.ndarray, allowed: np.ndarray, k: int, n_ex: int):
         """(top-k allowed rows, mean, std) of a dense channel: exact scores of every row below the channel's
@@ -315,7 +322,7 @@ class ReferenceIndex:
         if ch.centred and len(top):
             top = top[np.argsort(-ch.row_scores(qv, top), kind="stable")]
         if ch.centred:
-            pool = self._stats_pool(valid)
+            pool = self._stats_pool(name, ch, allowed)
             m, sd = self._stats(ch.row_scores(qv, pool), np.ones(len(pool), bool))
         else:  # scores linear in the rows: statistics over every valid allowed row (the index's score moments)
             m, sd = self._stats(ch.row_scores(qv, np.arange(ch.n)), valid)

@@ -72,3 +72,24 @@ def test_the_index_statistics_beyond_the_limit_are_those_of_every_allowed_row():
     _, m, sd = idx.dense_top("gradient", q, allowed, 10)
     s = idx.gradient.row_scores(q, allowed.rows())
     np.testing.assert_allclose([m, sd], [s.mean(), s.std() + 1e-6], rtol=1e-5)
+
+
+def test_a_centred_channel_keeps_its_statistics_sample_until_enough_rows_were_added():
+    """The hog channel past the limit estimates its statistics from a sample drawn once per ``stats_sample`` rows
+    added (the same rows query after query), leaving out the rows a query excludes."""
+    rng = np.random.default_rng(9)
+    hog = _unit(rng, 800, 12)
+    idx = RetrievalIndex(4, exact_limit=100, stats_sample=64, hog_dim=12)
+    for i in range(600):
+        idx.add("a", i, Query(None, None, None, hog[i]))
+    allowed = idx.allowed(None, None, 0)
+    first = idx._stats_pool("hog", idx.hog, allowed)
+    assert len(first) == 64 and np.array_equal(first, idx._stats_pool("hog", idx.hog, allowed))
+    window = idx.allowed("a", 599, 600)  # every row of robot a excluded but the first
+    assert set(idx._stats_pool("hog", idx.hog, window).tolist()) <= {0}
+    for i in range(600, 663):
+        idx.add("a", i, Query(None, None, None, hog[i]))
+    assert np.array_equal(idx._stats_pool("hog", idx.hog, allowed), first)  # 63 rows added: the same sample
+    idx.add("a", 663, Query(None, None, None, hog[663]))
+    again = idx._stats_pool("hog", idx.hog, idx.allowed(None, None, 0))
+    assert len(again) == 64 and not np.array_equal(again, first)
