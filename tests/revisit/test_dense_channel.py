@@ -130,7 +130,9 @@ def test_uint8_restore_and_the_graph_hold_the_decoded_rows():
         assert ch.n == 201 and not ch.valid[0] and ch._hnsw.ntotal == 200  # the rows with a vector
         assert np.all(np.abs(ch.matrix[1:] - x) <= ch._scale[1:201, None] / 2 + 1e-7)
         assert list(ch._graph_rows) == list(range(1, 201))
-        np.testing.assert_array_equal(ch._hnsw.reconstruct_n(0, 200), ch.matrix[1:])
+        # the graph's copy: the decoded rows as float16 (graph_storage)
+        half = ch.matrix[1:].astype(np.float16).astype(np.float32)
+        np.testing.assert_array_equal(ch._hnsw.reconstruct_n(0, 200), half)
         assert ch.top(x[20], 1)[0][0] == 21
     np.testing.assert_array_equal(one._x[:201], bulk._x[:201])
     np.testing.assert_array_equal(one._scale[:201], bulk._scale[:201])
