@@ -73,6 +73,14 @@ def _step_weights(max_step: int, default: tuple[float, ...]) -> tuple[float, ...
     return tuple(1.0 if s == 0 else 0.5 for s in range(max_step + 1))
 
 
+def storable(v: np.ndarray) -> bool:
+    """Whether a stored dense vector is one the extractor makes: finite and non-negative (magnitude-weighted
+    histograms, ``retrieval_descriptor``). Another writer's or a damaged row is left out of its channel (as a
+    vector of another size is) rather than poisoning the channel's statistics (NaN) or being refused by the
+    index's unsigned codes (``revisit.dense_storage`` uint8) and stopping the map's restore."""
+    return bool(np.isfinite(v).all()) and (len(v) == 0 or float(v.min()) >= 0.0)
+
+
 class KeyframeCodec:
     """Retrieval vectors of a keyframe <-> stored bytes, for the Mapper of ``owner`` (``family``: the owners whose
     ART categories are this one's: itself and the owner its state was adopted from)."""
@@ -84,9 +92,18 @@ class KeyframeCodec:
         self.gradient_dim = gradient_dim
 
     def hog_of(self, data: bytes) -> np.ndarray | None:
-        """A stored hog vector, None when absent or made with another ``hog_size`` / ``hog_cell``."""
+        """A stored hog vector, None when absent, made with another ``hog_size`` / ``hog_cell`` or not one the
+        extractor makes (``storable``)."""
         v = half_from_bytes(data)
-        return v if v is not None and len(v) == self.hog_dim else None
+        return v if v is not None and len(v) == self.hog_dim and storable(v) else None
+
+    def gradient_of(self, data: bytes) -> np.ndarray | None:
+        """A stored gradient-grid vector, None when absent, made with other cells / bins (not comparable) or not
+        one the extractor makes (``storable``)."""
+        v = dense_from_bytes(data)
+        if v is None or (self.gradient_dim is not None and len(v) != self.gradient_dim):
+            return None
+        return v if storable(v) else None
 
     def encode(self, robot_id: str, seq: int, v: KeyframeVectors) -> dict[str, bytes]:
         meta = {"robot": robot_id, "seq": int(seq), "owner": self.owner, "t": round(time.time(), 4)}
@@ -111,9 +128,7 @@ class KeyframeCodec:
             if name in vec and len(vec[name]) % size:
                 raise ValueError(f"channel {name!r}: {len(vec[name])} bytes is not a whole number of values")
         words = terms_from_bytes(vec[CH_WORDS]) if CH_WORDS in vec else np.zeros(0, np.int64)
-        grad = dense_from_bytes(vec[CH_GRADIENT]) if CH_GRADIENT in vec else None
-        if grad is not None and self.gradient_dim is not None and len(grad) != self.gradient_dim:
-            grad = None  # made with other gradient cells / bins: not comparable (left out of that channel)
+        grad = self.gradient_of(vec[CH_GRADIENT]) if CH_GRADIENT in vec else None  # else left out of the channel
         layout = terms_from_bytes(vec[CH_LAYOUT]) if CH_LAYOUT in vec and mine else None
         hog = self.hog_of(vec[CH_HOG]) if CH_HOG in vec else None
         return meta, KeyframeVectors(Features.empty(), words, grad, layout, hog=hog)
@@ -133,7 +148,7 @@ class KeyframeCodec:
         orb = v.get(CH_ORB)
         return KeyframeVectors(Features.from_bytes(orb) if orb else Features.empty(),
                                terms_from_bytes(v[CH_WORDS]) if CH_WORDS in v else np.zeros(0, np.int64),
-                               dense_from_bytes(v[CH_GRADIENT]) if CH_GRADIENT in v else None,
+                               self.gradient_of(v[CH_GRADIENT]) if CH_GRADIENT in v else None,
                                terms_from_bytes(v[CH_LAYOUT]) if CH_LAYOUT in v else None,
                                SemanticDescriptor.from_dict(rec.descriptor) if rec.descriptor else None,
                                self.hog_of(v[CH_HOG]) if CH_HOG in v else None)

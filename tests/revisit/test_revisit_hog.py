@@ -109,3 +109,47 @@ def test_a_map_made_before_the_hog_channel_opens_and_gains_it_for_new_frames(tmp
     assert mapper.detector.index.hog.valid.sum() == 1
     mapper.close()
     store.close()
+
+
+def test_stored_vectors_the_extractor_never_makes_are_left_out_and_the_map_still_opens(tmp_path):
+    """A keyframe row whose gradient or hog holds a negative value or NaN (another writer, a damaged row) is left
+    out of that channel when the map is restored: the map opens, the other keyframes are indexed, the channel's
+    statistics stay finite (the uint8 codes refuse negative values; NaN would poison the z-scores)."""
+    import sqlite3
+
+    frames, _ = two_traversals(12)
+    db = tmp_path / "map.db"
+    store = open_map_store(f"sqlite:///{db}")
+    mapper = Mapper(store, _settings())
+    fids = [mapper.process_frame("r1", f, seq=i, stamp=float(i)).frame_id for i, f in enumerate(frames[:12])]
+    mapper.close()
+    store.close()
+    with sqlite3.connect(db) as con:
+        (grad,) = con.execute("SELECT data FROM frame_vector WHERE frame_id = ? AND channel = 'gradient'",
+                              (fids[3],)).fetchone()
+        bad = np.frombuffer(grad, np.float32).copy()
+        bad[0] = -0.5
+        con.execute("UPDATE frame_vector SET data = ? WHERE frame_id = ? AND channel = 'gradient'",
+                    (bad.tobytes(), fids[3]))
+        nan = bad.copy()
+        nan[0] = np.nan
+        con.execute("UPDATE frame_vector SET data = ? WHERE frame_id = ? AND channel = 'gradient'",
+                    (nan.tobytes(), fids[5]))
+        (h,) = con.execute("SELECT data FROM frame_vector WHERE frame_id = ? AND channel = ?",
+                           (fids[4], CH_HOG)).fetchone()
+        hb = half_from_bytes(h).copy()
+        hb[7] = -1.0
+        con.execute("UPDATE frame_vector SET data = ? WHERE frame_id = ? AND channel = ?",
+                    (half_to_bytes(hb), fids[4], CH_HOG))
+    store = open_map_store(f"sqlite:///{db}")
+    mapper = Mapper(store, _settings())  # restores every keyframe
+    idx = mapper.detector.index
+    assert len(mapper.detector) == 12
+    assert idx.gradient.valid.sum() == 10 and idx.hog.valid.sum() == 11
+    row = mapper.detector.row_of
+    assert not idx.gradient.valid[row(fids[3])] and not idx.hog.valid[row(fids[4])]
+    assert np.isfinite(idx.gradient.matrix).all()
+    got = mapper.lookup(image=frames[14], k=3)
+    assert got and all(np.isfinite(c.score) for c in got)
+    mapper.close()
+    store.close()
