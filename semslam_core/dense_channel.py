@@ -156,7 +156,7 @@ class DenseChannel:
     @property
     def matrix(self) -> np.ndarray:
         """The stored rows as float32 (decoded: a copy unless the storage is float32)."""
-        return self._rows_f32(0, self.n)
+        return self.decoded(slice(0, self.n))
 
     @property
     def valid(self) -> np.ndarray:
@@ -171,13 +171,8 @@ class DenseChannel:
         """Bytes of the rows held (capacity included; the HNSW graph not)."""
         return self._x.nbytes + self._scale.nbytes + self._valid.nbytes
 
-    def _rows_f32(self, a: int, b: int) -> np.ndarray:
-        if self.storage == "float32":
-            return self._x[a:b]
-        return decode(self._x[a:b], self._scale[a:b])
-
-    def decoded(self, rows: np.ndarray) -> np.ndarray:
-        """(len(rows), dim) float32 of the stored rows ``rows`` (an index array)."""
+    def decoded(self, rows: np.ndarray | slice) -> np.ndarray:
+        """float32 of the stored rows ``rows`` (an index array, or a slice: a view for float32 storage)."""
         if self.storage == "float32":
             return self._x[rows]
         return decode(self._x[rows], self._scale[rows])

@@ -108,6 +108,22 @@ class Allowed:
         return Allowed(self.n, np.union1d(self.excluded, r[(r >= 0) & (r < self.n)]))
 
 
+def sample_rows(valid: np.ndarray, size: int, rng: np.random.Generator) -> tuple[np.ndarray, bool]:
+    """(sorted rows, all of them) of a uniform sample of ``size`` valid rows: every valid row when there are at most
+    ``size``, else drawn without replacement up to 4x ``size`` valid rows (or when they are sparse), with
+    replacement beyond (O(size), not O(n))."""
+    n_valid = int(np.count_nonzero(valid))
+    if n_valid <= size:
+        return np.flatnonzero(valid), True
+    if n_valid <= 4 * size or 4 * n_valid < len(valid):
+        return np.sort(rng.choice(np.flatnonzero(valid), size, replace=False)), False
+    rows = np.zeros(0, np.int64)
+    while len(rows) < size:  # more than 1/4 of the rows are valid: a few rounds at most
+        draw = rng.integers(0, len(valid), 2 * size)
+        rows = np.concatenate([rows, draw[valid[draw]]])
+    return np.sort(rows[:size]), False
+
+
 class RetrievalIndex:
     """The channels of every stored keyframe plus per-row robot / rank (k-th stored frame of its robot) / seq,
     which the recent-window exclusion and the temporal filter use."""
@@ -310,19 +326,8 @@ class RetrievalIndex:
         successive frames' z-scores do not move with a new draw. O(sample + excluded) a query."""
         held = self._pools.get(name)
         if held is None or self.n - held[1] >= (1 if held[2] else self.stats_sample):
-            valid = ch.valid
-            n_valid = int(np.count_nonzero(valid))
-            if n_valid <= self.stats_sample:
-                rows = np.flatnonzero(valid)
-            elif n_valid <= 4 * self.stats_sample or 4 * n_valid < len(valid):
-                rows = self._rng.choice(np.flatnonzero(valid), self.stats_sample, replace=False)
-            else:
-                rows = np.zeros(0, np.int64)
-                while len(rows) < self.stats_sample:  # more than 1/4 of the rows are valid: a few rounds at most
-                    draw = self._rng.integers(0, len(valid), 2 * self.stats_sample)
-                    rows = np.concatenate([rows, draw[valid[draw]]])
-                rows = rows[: self.stats_sample]
-            held = self._pools[name] = (np.sort(rows), self.n, n_valid <= self.stats_sample)
+            rows, every = sample_rows(ch.valid, self.stats_sample, self._rng)
+            held = self._pools[name] = (rows, self.n, every)
         return held[0][allowed.contains(held[0])]
 
     def _dense(self, name: str, ch: DenseChannel, qv: np.ndarray, allowed: Allowed, k: int):

@@ -10,7 +10,7 @@ from array import array
 import numpy as np
 import scipy.sparse as sp
 
-from semslam_core.retrieval_index import ChannelWeights, DenseChannel, Query, Retrieved
+from semslam_core.retrieval_index import ChannelWeights, DenseChannel, Query, Retrieved, sample_rows
 
 
 class SparseChannel:
@@ -290,19 +290,8 @@ class ReferenceIndex:
         with replacement), drawn again after ``stats_sample`` rows were added (with all valid rows: every row)."""
         held = self._pools.get(name)
         if held is None or self.n - held[1] >= (1 if held[2] else self.stats_sample):
-            valid = ch.valid
-            n_valid = int(np.count_nonzero(valid))
-            if n_valid <= self.stats_sample:
-                rows = np.flatnonzero(valid)
-            elif n_valid <= 4 * self.stats_sample or 4 * n_valid < len(valid):
-                rows = self._rng.choice(np.flatnonzero(valid), self.stats_sample, replace=False)
-            else:
-                rows = np.zeros(0, np.int64)
-                while len(rows) < self.stats_sample:  # more than 1/4 of the rows are valid: a few rounds at most
-                    draw = self._rng.integers(0, len(valid), 2 * self.stats_sample)
-                    rows = np.concatenate([rows, draw[valid[draw]]])
-                rows = rows[: self.stats_sample]
-            held = self._pools[name] = (np.sort(rows), self.n, n_valid <= self.stats_sample)
+            rows, every = sample_rows(ch.valid, self.stats_sample, self._rng)  # the index's sampler: same draws
+            held = self._pools[name] = (rows, self.n, every)
         return held[0][allowed[held[0]]]
 
     def _dense(self, name: str, ch: DenseChannel, qv: np.ndarray, allowed: np.ndarray, k: int, n_ex: int):
